@@ -1,0 +1,38 @@
+# Every target creates .venv on first use (idempotent: a stamp file records the installed
+# pyproject.toml, so nothing is reinstalled unless it changed).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: venv test test-fast train bench bench-quick clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	# torch first, from the local CPU wheel; the project's range then installs nothing more.
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+test: venv
+	$(BIN)/python -m pytest -q
+
+test-fast: venv
+	$(BIN)/python -m pytest -q -m "not slow"
+
+train: venv
+	$(BIN)/netmarl train --scenario cacc_catchup --algo imagcomm --steps 30000 --run-dir runs/demo/cacc_catchup/imagcomm/seed0
+	$(BIN)/netmarl evaluate runs/demo/cacc_catchup/imagcomm/seed0 --episodes 10
+	@echo "Results: runs/demo/cacc_catchup/imagcomm/seed0 (train.csv, eval/summary.json)"
+
+bench-quick: venv
+	$(BIN)/python benchmarks/run.py --quick
+
+bench: venv
+	$(BIN)/python benchmarks/run.py
+
+clean:
+	rm -rf $(VENV) build src/*.egg-info

@@ -1,0 +1,3 @@
+"""netmarl: networked multi-agent reinforcement learning."""
+
+__version__ = "0.1.0"

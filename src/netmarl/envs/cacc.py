@@ -1,0 +1,254 @@
+"""CACC Catch-up and Slow-down: platoons of OVM-controlled vehicles, natively batched in numpy.
+
+Faithful to the reference ``envs/cacc_env.py`` as env_spec section 4 describes it:
+
+* vehicles ``i = 0..N-1`` follow an uncontrolled leader with speed profile ``v0[t]``;
+* each agent picks one of four (alpha, beta) gain pairs of an optimal-velocity-model controller
+  (section 4.2); speeds are clipped to ``[0, v_max]``; headways follow a trapezoidal update;
+* reward ``-(h-h*)^2 - a (v-v*)^2 - b u^2`` plus, in training mode only, the potential-collision
+  cost ``-5 min(h-10, 0)^2`` (section 4.3);
+* a headway below ``h_min`` freezes the platoon; every agent then gets ``-G`` per step until the
+  next multiple of ``done_granularity`` (60) steps, where the episode ends;
+* an episode with seed ``s`` draws one ``numpy.random.RandomState(s).rand()`` value ``U``
+  (section 4.4): catch-up starts the first gap at ``h* (1.5 + U)``, slow-down starts every speed at
+  ``v* (1.5 + U)`` with the leader slowing linearly to ``v*`` over 30 s.
+
+Reference quirks kept by default (env_spec section 9, items 12): slow-down may start above
+``v_max`` so that the first step clips the speed and reports a large fake deceleration. Set
+``fix_reference_quirks=True`` to cap the initial speed (followers and leader) at ``v_max``.
+
+All copies of the batch advance with array operations: there is no loop over copies or vehicles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from netmarl.config import StrictModel, build
+from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError, check_actions, resolve_seeds
+from netmarl.graph import AgentGraph
+
+__all__ = ["CACCConfig", "CACCEnv", "make_cacc", "ACTION_GAINS", "ovm_speed"]
+
+#: (alpha, beta) of the OVM controller for actions 0..3 (env_spec 4.2).
+ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
+
+N_FEATURES = 5
+
+
+class CACCConfig(StrictModel):
+    """Constants of the CACC scenarios (env_spec 4.1); defaults are the reference values."""
+
+    scenario: Literal["catchup", "slowdown"] = "catchup"
+    n_vehicles: int = Field(8, ge=2, description="platoon size N (agents)")
+    control_interval: float = Field(0.1, gt=0, le=10, description="seconds per control step")
+    episode_seconds: float = Field(60.0, gt=0, description="episode length in seconds")
+    headway_min: float = Field(1.0, ge=0, description="collision threshold (m)")
+    headway_st: float = Field(5.0, ge=0, description="OVM stop headway (m)")
+    headway_go: float = Field(35.0, gt=0, description="OVM full-speed headway (m)")
+    speed_max: float = Field(30.0, gt=0, description="v_max (m/s)")
+    accel_max: float = Field(2.5, gt=0, description="u_max (m/s^2)")
+    accel_min: float = Field(-2.5, lt=0, description="u_min (m/s^2)")
+    headway_target: float = Field(20.0, gt=0, description="h* (m)")
+    speed_target: float = Field(15.0, gt=0, description="v* (m/s)")
+    reward_v: float = Field(1.0, ge=0, description="weight a of the speed term")
+    reward_u: float = Field(0.1, ge=0, description="weight b of the acceleration term")
+    collision_penalty: float = Field(1000.0, ge=0, description="G: per agent per step")
+    collision_weight: float = Field(5.0, ge=0, description="training-only soft-collision weight")
+    collision_headway: float = Field(10.0, ge=0, description="soft-collision headway (m)")
+    speed_diff_scale: float = Field(5.0, gt=0, description="VDIFF of features 2 and 3 (m/s)")
+    slowdown_seconds: float = Field(30.0, gt=0, description="leader slow-down duration (s)")
+    done_granularity: int = Field(60, ge=1, description="collided episodes end at multiples")
+    fix_reference_quirks: bool = Field(False, description="cap slow-down initial speed at v_max")
+    default_seed: int = Field(12, ge=0, description="episode seed when reset() gets none")
+
+    @model_validator(mode="after")
+    def _check(self) -> CACCConfig:
+        if self.headway_go <= self.headway_st:
+            raise ValueError(f"headway_go ({self.headway_go}) must exceed headway_st "
+                             f"({self.headway_st})")
+        if self.episode_steps < 1:
+            raise ValueError("episode_seconds / control_interval must be at least one step")
+        return self
+
+    @property
+    def episode_steps(self) -> int:
+        return int(round(self.episode_seconds / self.control_interval))
+
+
+def ovm_speed(h: np.ndarray, cfg: CACCConfig) -> np.ndarray:
+    """Optimal-velocity target speed V(h) (env_spec 4.2), elementwise."""
+    span = cfg.headway_go - cfg.headway_st
+    ramp = 0.5 * cfg.speed_max * (1.0 - np.cos(np.pi * (h - cfg.headway_st) / span))
+    return np.where(h <= cfg.headway_st, 0.0, np.where(h >= cfg.headway_go, cfg.speed_max, ramp))
+
+
+class CACCEnv(BatchedEnv):
+    """``num_envs`` independent platoons of one CACC scenario.
+
+    Shapes: ``B = num_envs``, ``N = n_vehicles``, ``T = episode_steps``.
+    """
+
+    def __init__(self, config: CACCConfig, num_envs: int = 1, mode: str = "train",
+                 autoreset: bool = True):
+        self.config = cfg = config
+        self.num_envs = num_envs
+        self.mode = mode
+        self.autoreset = autoreset
+        self.graph = AgentGraph.chain(cfg.n_vehicles)
+        self.spec = EnvSpec(
+            name=f"cacc_{cfg.scenario}", agent_ids=self.graph.agent_ids,
+            obs_sizes=(N_FEATURES,) * cfg.n_vehicles, action_sizes=(4,) * cfg.n_vehicles,
+            control_interval=cfg.control_interval, episode_steps=cfg.episode_steps,
+            simulator="numpy")
+        B, N, T = num_envs, cfg.n_vehicles, cfg.episode_steps
+        self._rows = np.arange(B)
+        self._h = np.zeros((B, N))  # headway to predecessor (m)
+        self._v = np.zeros((B, N))  # speed (m/s)
+        self._u = np.zeros((B, N))  # applied acceleration of the last step (m/s^2)
+        self._v0 = np.zeros((B, T + 1))  # leader speed profile
+        self._t = np.zeros(B, dtype=np.int64)
+        self._collided = np.zeros(B, dtype=bool)
+        self._done = np.ones(B, dtype=bool)
+        self._seeds = np.zeros(B, dtype=np.int64)
+        self._started = False
+
+    # ------------------------------------------------------------------ episodes
+    def _initial_state(self, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Headways ``[K, N]``, speeds ``[K, N]`` and leader profiles ``[K, T+1]`` for seeds."""
+        cfg = self.config
+        K, N, T = len(seeds), cfg.n_vehicles, cfg.episode_steps
+        # One legacy-MT19937 uniform per episode, as the reference's np.random.seed(s); rand().
+        draws = np.array([np.random.RandomState(int(s)).rand() for s in seeds])
+        h = np.full((K, N), cfg.headway_target)
+        v0 = np.full((K, T + 1), cfg.speed_target)
+        if cfg.scenario == "catchup":
+            h[:, 0] = cfg.headway_target * (1.5 + draws)
+            v = np.full((K, N), cfg.speed_target)
+        else:
+            v_init = cfg.speed_target * (1.5 + draws)
+            if cfg.fix_reference_quirks:
+                v_init = np.minimum(v_init, cfg.speed_max)
+            v = np.repeat(v_init[:, None], N, axis=1)
+            n_slow = min(int(round(cfg.slowdown_seconds / cfg.control_interval)), T + 1)
+            ramp = np.linspace(0.0, 1.0, n_slow)[None, :]  # [1, n_slow]
+            v0[:, :n_slow] = v_init[:, None] + (cfg.speed_target - v_init[:, None]) * ramp
+        return h, v, v0
+
+    def _start(self, rows: np.ndarray, seeds: np.ndarray) -> None:
+        h, v, v0 = self._initial_state(seeds)
+        self._h[rows], self._v[rows], self._v0[rows] = h, v, v0
+        self._u[rows] = 0.0
+        self._t[rows] = 0
+        self._collided[rows] = False
+        self._done[rows] = False
+        self._seeds[rows] = seeds
+
+    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
+        """Start every copy; copy ``b`` uses seed ``seed + b`` (or ``seed[b]``).
+
+        Returns:
+            ``obs [B, N, 5]`` float32.
+        """
+        seeds = resolve_seeds(seed, self.num_envs, self.config.default_seed)
+        self._start(self._rows, seeds)
+        self._started = True
+        return self._observe()
+
+    # ------------------------------------------------------------------ dynamics
+    def _predecessor_speed(self, v: np.ndarray, leader: np.ndarray) -> np.ndarray:
+        """``[B, N]``: leader speed for vehicle 0, vehicle ``i-1``'s speed otherwise."""
+        return np.concatenate([leader[:, None], v[:, :-1]], axis=1)
+
+    def _observe(self) -> np.ndarray:
+        """The five features of env_spec 4.5 at the current step, ``[B, N, 5]`` float32."""
+        cfg = self.config
+        h, v, u = self._h, self._v, self._u
+        v_pred = self._predecessor_speed(v, self._v0[self._rows, self._t])
+        scale = cfg.speed_diff_scale
+        obs = np.stack([
+            (v - cfg.speed_target) / cfg.speed_target,
+            np.clip((v_pred - v) / scale, -2.0, 2.0),
+            np.clip((ovm_speed(h, cfg) - v) / scale, -2.0, 2.0),
+            (h + (v_pred - v) * cfg.control_interval - cfg.headway_target) / cfg.headway_target,
+            u / cfg.accel_max,
+        ], axis=-1)  # [B, N, 5]
+        return obs.astype(np.float32)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Advance every platoon by one control interval.
+
+        Args:
+            actions: ``[B, N]`` integers in ``0..3``.
+
+        Returns:
+            ``obs [B, N, 5]``, ``reward [B, N]``, ``done [B]``, ``info`` (see ``envs.base``).
+        """
+        if not self._started:
+            raise EnvStateError("call reset() before step()")
+        if self._done.any():
+            b = int(np.flatnonzero(self._done)[0])
+            raise EnvStateError(f"copy {b} is done; call reset() before stepping it again")
+        a = check_actions(actions, self.spec, self.num_envs)
+        cfg, dt, rows = self.config, self.config.control_interval, self._rows
+        h, v = self._h, self._v
+        alpha, beta = ACTION_GAINS[a, 0], ACTION_GAINS[a, 1]  # [B, N] each
+        v_pred = self._predecessor_speed(v, self._v0[rows, self._t])
+        u_des = alpha * (ovm_speed(h, cfg) - v) + beta * (v_pred - v)
+        v_new = np.clip(v + np.clip(u_des, cfg.accel_min, cfg.accel_max) * dt, 0.0, cfg.speed_max)
+        u_new = (v_new - v) / dt
+        v_pred_new = self._predecessor_speed(v_new, self._v0[rows, self._t + 1])
+        h_new = h + 0.5 * dt * ((v_pred + v_pred_new) - (v + v_new))
+        frozen = self._collided[:, None]  # a collided platoon no longer moves
+        self._h = np.where(frozen, h, h_new)
+        self._v = np.where(frozen, v, v_new)
+        self._u = np.where(frozen, self._u, u_new)
+        self._collided |= self._h.min(axis=1) < cfg.headway_min
+        self._t += 1
+        reward = self._reward()
+        done = (self._t >= cfg.episode_steps) | (
+            self._collided & (self._t % cfg.done_granularity == 0))
+        obs = self._observe()
+        info = {"global_reward": reward.sum(axis=1), "episode_seed": self._seeds.copy(),
+                "step": self._t.copy(), "collided": self._collided.copy(), "final_obs": obs}
+        self._done = done.copy()
+        if done.any() and self.autoreset:
+            rows_done = np.flatnonzero(done)
+            self._start(rows_done, self._seeds[rows_done] + self.num_envs)
+            obs = obs.copy()
+            obs[rows_done] = self._observe()[rows_done]
+        return obs, reward.astype(np.float32), done, info
+
+    def _reward(self) -> np.ndarray:
+        """Per-vehicle reward ``[B, N]`` of env_spec 4.3 at the current (post-step) state."""
+        cfg = self.config
+        h, v, u = self._h, self._v, self._u
+        r = (-(h - cfg.headway_target) ** 2 - cfg.reward_v * (v - cfg.speed_target) ** 2
+             - cfg.reward_u * u ** 2)
+        if self.mode == "train":
+            r = r - cfg.collision_weight * np.minimum(h - cfg.collision_headway, 0.0) ** 2
+        return np.where(self._collided[:, None], -cfg.collision_penalty, r)
+
+    @property
+    def episode_seeds(self) -> np.ndarray:
+        return self._seeds.copy()
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Headway, speed and acceleration per vehicle ``[B, N]`` plus leader speed ``[B]``."""
+        return {"headway": self._h.copy(), "speed": self._v.copy(), "accel": self._u.copy(),
+                "leader_speed": self._v0[self._rows, self._t].copy(),
+                "collided": self._collided.copy(), "step": self._t.copy()}
+
+
+def make_cacc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
+              **overrides: Any) -> CACCEnv:
+    """Factory behind ``netmarl.envs.make("cacc_catchup" | "cacc_slowdown", ...)``."""
+    scenario = name.removeprefix("cacc_")
+    if "scenario" in overrides:
+        raise ValueError("'scenario' is set by the scenario name, not as an override")
+    cfg = build(CACCConfig, {"scenario": scenario, **overrides}, where=name)
+    return CACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset)

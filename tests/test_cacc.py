@@ -1,0 +1,165 @@
+"""CACC against the reference values of env_spec section 4.4 (seed 12) and invariants."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from netmarl.envs import EnvStateError, make
+
+
+def run_constant(scenario, mode, action, seed=12):
+    env = make(scenario, num_envs=1, mode=mode, autoreset=False)
+    env.reset(seed=seed)
+    rewards = []
+    while True:
+        _, _, done, info = env.step(np.full((1, 8), action))
+        rewards.append(info["global_reward"][0])
+        if done[0]:
+            return env, np.array(rewards)
+
+
+def test_catchup_initial_headway():
+    env = make("cacc_catchup", mode="test")
+    env.reset(seed=12)
+    assert env.metrics()["headway"][0, 0] == pytest.approx(33.0833, abs=1e-4)
+    assert env.metrics()["headway"][0, 1:] == pytest.approx(20.0)
+
+
+@pytest.mark.parametrize("mode", ["test", "train"])
+@pytest.mark.parametrize("action, steps, mean", [
+    (3, 600, -29.646), (0, 600, -171.172), (2, 600, -171.172)])
+def test_catchup_constant_actions(mode, action, steps, mean):
+    _, r = run_constant("cacc_catchup", mode, action)
+    assert len(r) == steps
+    assert r.mean() == pytest.approx(mean, abs=1e-3)
+
+
+@pytest.mark.parametrize("mode, mean", [("test", -1221.81), ("train", -1247.14)])
+def test_catchup_collision_ends_at_step_120(mode, mean):
+    _, r = run_constant("cacc_catchup", mode, 1)
+    assert len(r) == 120
+    assert r.mean() == pytest.approx(mean, abs=1e-2)
+    assert r[-1] == -8000.0
+
+
+def test_slowdown_reference_values():
+    env = make("cacc_slowdown", mode="test")
+    env.reset(seed=12)
+    assert env.metrics()["speed"][0] == pytest.approx(24.8124, abs=1e-4)
+    _, r = run_constant("cacc_slowdown", "test", 3)
+    assert len(r) == 600 and r.mean() == pytest.approx(-173.682, abs=1e-3)
+    assert r[0] == pytest.approx(-736.52, abs=1e-2)
+    for mode, mean in [("test", -1617.91), ("train", -1648.22)]:
+        _, r = run_constant("cacc_slowdown", mode, 0)
+        assert len(r) == 120 and r.mean() == pytest.approx(mean, abs=1e-2)
+    assert len(run_constant("cacc_slowdown", "test", 1)[1]) == 240
+    assert len(run_constant("cacc_slowdown", "test", 2)[1]) == 360
+
+
+def test_slowdown_quirk_kept_by_default_and_fixed_on_request():
+    # seed 3 draws U > 0.5, so the reference starts above v_max = 30
+    assert np.random.RandomState(3).rand() > 0.5
+    env = make("cacc_slowdown", mode="test")
+    env.reset(seed=3)
+    assert env.metrics()["speed"][0, 0] > 30
+    env.step(np.full((1, 8), 3))
+    assert env.metrics()["accel"][0, 0] < -2.5  # the fake first-step deceleration
+    fixed = make("cacc_slowdown", mode="test", fix_reference_quirks=True)
+    fixed.reset(seed=3)
+    assert fixed.metrics()["speed"][0, 0] == 30
+    fixed.step(np.full((1, 8), 3))
+    assert fixed.metrics()["accel"][0].min() >= -2.5 - 1e-9
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), scenario=st.sampled_from(["cacc_catchup", "cacc_slowdown"]),
+       actions=st.lists(st.integers(0, 3), min_size=8 * 40, max_size=8 * 40))
+def test_invariants_speed_bounds_and_trapezoid(seed, scenario, actions):
+    env = make(scenario, mode="test", fix_reference_quirks=True, autoreset=False)
+    env.reset(seed=seed)
+    acts = np.array(actions).reshape(40, 1, 8)
+    dt = env.config.control_interval
+    for a in acts:
+        before = env.metrics()
+        _, _, done, _ = env.step(a)
+        after = env.metrics()
+        assert (after["speed"] >= 0).all() and (after["speed"] <= 30).all()
+        if not after["collided"][0]:
+            v_pred0 = np.concatenate([before["leader_speed"], before["speed"][0, :-1]])
+            v_pred1 = np.concatenate([after["leader_speed"], after["speed"][0, :-1]])
+            expected = before["headway"][0] + dt / 2 * (
+                (v_pred0 + v_pred1) - (before["speed"][0] + after["speed"][0]))
+            np.testing.assert_allclose(after["headway"][0], expected, atol=1e-9)
+        if done[0]:
+            break
+
+
+def test_batched_equals_single_copies_and_is_deterministic():
+    rng = np.random.default_rng(0)
+    B, steps = 5, 300
+    acts = rng.choice(4, p=[0.1, 0.1, 0.1, 0.7], size=(steps, B, 8))
+    batched = make("cacc_slowdown", num_envs=B, mode="train", autoreset=False)
+    ob, rb = [batched.reset(seed=100)], []
+    for a in acts:
+        o, r, done, _ = batched.step(a)
+        ob.append(o)
+        rb.append(r)
+        if done.any():
+            break
+    assert len(rb) > 50
+    for b in range(B):
+        single = make("cacc_slowdown", num_envs=1, mode="train")
+        os_, rs = [single.reset(seed=100 + b)], []
+        for a in acts[: len(rb)]:
+            o, r, _, _ = single.step(a[b:b + 1])
+            os_.append(o)
+            rs.append(r)
+        np.testing.assert_array_equal(np.stack(os_)[:, 0], np.stack(ob)[:, b])
+        np.testing.assert_array_equal(np.stack(rs)[:, 0], np.stack(rb)[:, b])
+
+
+def test_autoreset_continues_with_next_seed_and_keeps_final_obs():
+    env = make("cacc_catchup", num_envs=2, mode="test")
+    env.reset(seed=12)
+    for _ in range(120):
+        obs, _, done, info = env.step(np.ones((2, 8), dtype=int))  # action 1 collides
+    assert done.all()
+    assert info["episode_seed"].tolist() == [12, 13]
+    assert env.episode_seeds.tolist() == [14, 15]
+    assert not np.array_equal(obs, info["final_obs"])
+    fresh = make("cacc_catchup", num_envs=2, mode="test").reset(seed=[14, 15])
+    np.testing.assert_array_equal(obs, fresh)
+
+
+def test_bad_input_errors():
+    env = make("cacc_catchup", autoreset=False)
+    with pytest.raises(EnvStateError, match="reset"):
+        env.step(np.zeros((1, 8), dtype=int))
+    env.reset(seed=3)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((1, 7), dtype=int))
+    with pytest.raises(ValueError, match="agent 'v3'.*0..3"):
+        bad = np.zeros((1, 8), dtype=int)
+        bad[0, 3] = 4
+        env.step(bad)
+    with pytest.raises(ValueError, match="integers"):
+        env.step(np.full((1, 8), 0.5))
+    for _ in range(600):
+        _, _, done, _ = env.step(np.full((1, 8), 3))
+    assert done[0]
+    with pytest.raises(EnvStateError, match="done"):
+        env.step(np.zeros((1, 8), dtype=int))
+    with pytest.raises(ValueError, match="unknown scenario 'cacc_x'.*cacc_catchup"):
+        make("cacc_x")
+    with pytest.raises(ValueError, match="unknown key 'n_vehicle'"):
+        make("cacc_catchup", n_vehicle=4)
+    with pytest.raises(ValueError, match="n_vehicles"):
+        make("cacc_catchup", n_vehicles=1)
+
+
+def test_any_platoon_size_and_interval():
+    env = make("cacc_catchup", num_envs=3, n_vehicles=32, control_interval=0.2,
+               episode_seconds=30)
+    obs = env.reset(seed=0)
+    assert obs.shape == (3, 32, 5) and env.spec.episode_steps == 150
+    assert env.graph.n_agents == 32
