@@ -116,6 +116,7 @@ class CACCEnv(BatchedEnv):
         self._done = np.ones(B, dtype=bool)
         self._seeds = np.zeros(B, dtype=np.int64)
         self._started = False
+        self._terminal: dict[str, np.ndarray] = {}
 
     # ------------------------------------------------------------------ episodes
     def _initial_state(self, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -216,6 +217,8 @@ class CACCEnv(BatchedEnv):
         info = {"global_reward": reward.sum(axis=1), "episode_seed": self._seeds.copy(),
                 "step": self._t.copy(), "collided": self._collided.copy(), "final_obs": obs}
         self._done = done.copy()
+        if done.any():
+            self._terminal = self.metrics()
         if done.any() and self.autoreset:
             rows_done = np.flatnonzero(done)
             self._start(rows_done, self._seeds[rows_done] + self.num_envs)
@@ -233,9 +236,33 @@ class CACCEnv(BatchedEnv):
             r = r - cfg.collision_weight * np.minimum(h - cfg.collision_headway, 0.0) ** 2
         return np.where(self._collided[:, None], -cfg.collision_penalty, r)
 
+    _STATE_FIELDS = ("_h", "_v", "_u", "_v0", "_t", "_collided", "_done", "_seeds")
+
+    def state_dict(self) -> dict[str, Any]:
+        """The full simulator state (numpy arrays), for exact resume from a checkpoint."""
+        state: dict[str, Any] = {k.lstrip("_"): getattr(self, k).copy()
+                                 for k in self._STATE_FIELDS}
+        state["started"] = self._started
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output (shapes must match this env's)."""
+        for k in self._STATE_FIELDS:
+            value = np.asarray(state[k.lstrip("_")])
+            if value.shape != getattr(self, k).shape:
+                raise ValueError(f"CACC state {k.lstrip('_')!r} has shape {value.shape}, "
+                                 f"expected {getattr(self, k).shape}")
+            setattr(self, k, value.astype(getattr(self, k).dtype).copy())
+        self._started = bool(state["started"])
+
     @property
     def episode_seeds(self) -> np.ndarray:
         return self._seeds.copy()
+
+    def terminal_metrics(self) -> dict[str, np.ndarray]:
+        """:meth:`metrics` as they were at the end of the last step that ended an episode
+        (before any auto-reset)."""
+        return self._terminal
 
     def metrics(self) -> dict[str, np.ndarray]:
         """Headway, speed and acceleration per vehicle ``[B, N]`` plus leader speed ``[B]``."""

@@ -1,0 +1,70 @@
+"""Algorithms: one communication protocol per file on one shared A2C machinery.
+
+Example:
+    >>> from netmarl.envs import make
+    >>> from netmarl.algos import build_policy
+    >>> env = make("cacc_catchup")
+    >>> policy = build_policy("imagcomm", env.spec, env.graph, seed=0)
+    >>> policy.lstm.input_size
+    256
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+
+from netmarl.algos.base import CommProtocol, ProtocolContext
+from netmarl.algos.policy import NetworkedPolicy
+from netmarl.config import build
+from netmarl.envs.base import EnvSpec
+from netmarl.graph import AgentGraph
+
+__all__ = ["ALGORITHMS", "protocol_class", "build_policy", "algorithm_names"]
+
+#: algorithm key -> "module:class" of its protocol (imported on first use)
+ALGORITHMS: dict[str, str] = {
+    "ia2c": "netmarl.algos.ia2c:IA2C",
+    "ia2c_fp": "netmarl.algos.ia2c_fp:IA2CFingerprint",
+    "ia2c_cu": "netmarl.algos.ia2c_cu:IA2CConsensus",
+    "neurcomm": "netmarl.algos.neurcomm:NeurComm",
+    "commnet": "netmarl.algos.commnet:CommNet",
+    "dial": "netmarl.algos.dial:DIAL",
+    "imagcomm": "netmarl.algos.imagcomm:ImagComm",
+    "neurcomm_2hop": "netmarl.algos.neurcomm_2hop:NeurComm2Hop",
+}
+
+
+def algorithm_names() -> list[str]:
+    return list(ALGORITHMS)
+
+
+def protocol_class(algo: str) -> type[CommProtocol]:
+    """The protocol class of ``algo``; unknown keys list the valid ones."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r}; valid algorithms: {', '.join(ALGORITHMS)}")
+    module, name = ALGORITHMS[algo].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def build_policy(algo: str, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
+                 options: Mapping[str, Any] | None = None, seed: int = 0) -> NetworkedPolicy:
+    """Build the networked actor-critic of ``algo`` for a scenario.
+
+    Args:
+        algo: a key of :data:`ALGORITHMS`.
+        spec: the scenario's :class:`~netmarl.envs.base.EnvSpec`.
+        graph: the scenario's graph; protocols with ``hops > 1`` use its k-hop closure.
+        hidden: width of every layer (64 in the paper).
+        options: the protocol's own options (validated; unknown keys are errors).
+        seed: seeds the weight initialisation.
+    """
+    cls = protocol_class(algo)
+    opts = build(cls.Options, options or {}, where=f"{algo} options")
+    comm_graph = graph.k_hop(cls.hops) if cls.hops > 1 else graph
+    gen = torch.Generator().manual_seed(seed)
+    ctx = ProtocolContext(spec, comm_graph, hidden=hidden, generator=gen)
+    return NetworkedPolicy(ctx, cls(ctx, opts))

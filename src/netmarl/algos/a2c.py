@@ -1,0 +1,187 @@
+"""The shared A2C machinery (algo_spec section 1): rollout batch, rewards, returns, losses, update.
+
+One update = one on-policy batch of ``T_B`` control steps from ``B`` env copies, one RMSprop
+step over every agent's parameters, joint gradient-norm clipping. Nothing here depends on the
+communication protocol.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+from pydantic import Field
+
+from netmarl.algos.policy import NetworkedPolicy, State
+from netmarl.config import StrictModel
+
+__all__ = ["A2CConfig", "Batch", "RolloutBuffer", "spatial_weights", "training_rewards",
+           "nstep_returns", "A2CLearner", "NumericalError"]
+
+
+class NumericalError(RuntimeError):
+    """A NaN or infinity appeared in a loss term, a gradient or a parameter."""
+
+
+class A2CConfig(StrictModel):
+    """Hyper-parameters of the A2C learner (defaults: the reference CACC NeurComm config)."""
+
+    batch_size: int = Field(60, ge=1, description="T_B: control steps per update")
+    gamma: float = Field(0.99, ge=0, le=1)
+    lr: float = Field(5e-4, gt=0, description="RMSprop learning rate")
+    lr_decay: Literal["constant", "linear"] = "constant"
+    lr_min: float = Field(0.0, ge=0)
+    rms_alpha: float = Field(0.99, gt=0, lt=1)
+    rms_eps: float = Field(1e-5, gt=0)
+    max_grad_norm: float = Field(40.0, gt=0, description="joint L2 clip over all agents")
+    value_coef: float = Field(0.5, ge=0)
+    entropy_coef: float = Field(0.05, ge=0)
+    reward_norm: float = Field(5000.0, gt=0, description="rewards are divided by this")
+    reward_clip: float = Field(-1.0, description="clip |r| after normalising; <= 0 is off")
+    coop_gamma: float = Field(-1.0, le=1, description="spatial discount; < 0 = global reward")
+    hidden: int = Field(64, ge=1, description="width of every layer and of the LSTM")
+
+
+@dataclass
+class Batch:
+    """One rollout batch, time-major. Rewards are the environment's raw local rewards."""
+
+    obs: torch.Tensor  # [T, B, N, S]
+    fingerprints: torch.Tensor  # [T, B, N, A]  policies of step t-1
+    first: torch.Tensor  # [T, B] bool  step t starts an episode
+    actions: torch.Tensor  # [T, B, N] int64
+    rewards: torch.Tensor  # [T, B, N]
+    values: torch.Tensor  # [T, B, N]  rollout values (same hidden state as the policy)
+    done: torch.Tensor  # [T, B] bool  step t ended an episode
+    next_obs: torch.Tensor  # [T, B, N, S]  state reached by step t (terminal one if done)
+    bootstrap: torch.Tensor  # [B, N]  V after the batch (ignored where done[-1])
+    start_state: State  # (h, c) before step 0, each [N, B, H]
+
+
+class RolloutBuffer:
+    """Preallocated storage for ``T`` steps of ``B`` copies (no allocation per step)."""
+
+    def __init__(self, T: int, B: int, N: int, S: int, A: int):
+        self.T = T
+        self.obs = torch.zeros(T, B, N, S)
+        self.fingerprints = torch.zeros(T, B, N, A)
+        self.first = torch.zeros(T, B, dtype=torch.bool)
+        self.actions = torch.zeros(T, B, N, dtype=torch.int64)
+        self.rewards = torch.zeros(T, B, N)
+        self.values = torch.zeros(T, B, N)
+        self.done = torch.zeros(T, B, dtype=torch.bool)
+        self.next_obs = torch.zeros(T, B, N, S)
+
+    def batch(self, bootstrap: torch.Tensor, start_state: State) -> Batch:
+        return Batch(self.obs, self.fingerprints, self.first, self.actions, self.rewards,
+                     self.values, self.done, self.next_obs, bootstrap, start_state)
+
+
+def spatial_weights(distances: np.ndarray, coop_gamma: float) -> torch.Tensor:
+    """Reward-sharing matrix ``W [N, N]``: agent ``i`` learns from ``sum_j W[i, j] r_j``.
+
+    ``coop_gamma < 0``: every agent gets the global reward (``W = 1``). Otherwise
+    ``W[i, j] = coop_gamma ** d(i, j)``, with unreachable agents (``d = -1``) left out
+    (algo_spec 1.3). ``coop_gamma = 0`` is the purely local reward (``0 ** 0 = 1``); the
+    reference crashes there.
+    """
+    d = torch.as_tensor(np.array(distances), dtype=torch.float64)
+    if coop_gamma < 0:
+        return torch.ones_like(d, dtype=torch.float32)
+    w = torch.where(d >= 0, torch.tensor(coop_gamma, dtype=torch.float64) ** d.clamp(min=0), 0.0)
+    return w.to(torch.float32)
+
+
+def training_rewards(rewards: torch.Tensor, weights: torch.Tensor, reward_norm: float,
+                     reward_clip: float = -1.0) -> torch.Tensor:
+    """``r~ [T, B, N]`` = shared, normalised (and optionally clipped) rewards."""
+    shared = torch.einsum("tbj,ij->tbi", rewards, weights) / reward_norm
+    return shared.clamp(-reward_clip, reward_clip) if reward_clip > 0 else shared
+
+
+def nstep_returns(rewards: torch.Tensor, done: torch.Tensor, bootstrap: torch.Tensor,
+                  gamma: float) -> torch.Tensor:
+    """All-n-step bootstrapped returns (algo_spec 1.4), ``[T, B, N]``.
+
+    ``R_t = r~_t + gamma (1 - done_t) R_{t+1}``, with ``R_T = bootstrap``.
+    """
+    returns = torch.empty_like(rewards)
+    running = bootstrap
+    keep = (~done).to(rewards.dtype)[..., None]  # [T, B, 1]
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        running = rewards[t] + gamma * keep[t] * running
+        returns[t] = running
+    return returns
+
+
+class A2CLearner:
+    """Owns the optimiser; turns a :class:`Batch` into one update of every agent."""
+
+    def __init__(self, policy: NetworkedPolicy, config: A2CConfig, distances: np.ndarray,
+                 total_steps: int):
+        self.policy, self.config, self.total_steps = policy, config, total_steps
+        self.optimizer = torch.optim.RMSprop(policy.parameters(), lr=config.lr,
+                                             alpha=config.rms_alpha, eps=config.rms_eps)
+        self.weights = spatial_weights(distances, config.coop_gamma)  # [N, N]
+
+    def set_progress(self, env_steps: int) -> float:
+        """Apply the learning-rate schedule for ``env_steps`` done; returns the rate."""
+        cfg = self.config
+        lr = cfg.lr
+        if cfg.lr_decay == "linear":
+            lr = max(cfg.lr_min, cfg.lr * (1.0 - env_steps / self.total_steps))
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        return lr
+
+    def update(self, batch: Batch, step: int) -> dict[str, float]:
+        """One gradient step on ``batch``; ``step`` (env steps) names the update in errors."""
+        cfg = self.config
+        with torch.no_grad():
+            rewards = training_rewards(batch.rewards, self.weights, cfg.reward_norm,
+                                       cfg.reward_clip)
+            returns = nstep_returns(rewards, batch.done, batch.bootstrap, cfg.gamma)
+            advantages = returns - batch.values
+        terms, logs = self.losses(batch, returns, advantages)
+        for name, value in terms.items():
+            if not torch.isfinite(value):
+                raise NumericalError(f"{name} is {value.item()} at env step {step}")
+        loss = sum(terms.values())
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+        if not math.isfinite(float(grad_norm)):
+            raise NumericalError(f"gradient norm is {float(grad_norm)} at env step {step}")
+        self.optimizer.step()
+        self.policy.protocol.after_update(self.policy)
+        logs.update({k: float(v.detach()) for k, v in terms.items()}, grad_norm=float(grad_norm),
+                    loss=float(loss))
+        return logs
+
+    def losses(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor
+               ) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
+        """Policy, value, entropy and protocol losses: per-agent means, summed over agents."""
+        cfg, policy = self.config, self.policy
+        T, B, N = batch.actions.shape
+        out = policy.unroll(batch.obs, batch.fingerprints, batch.first, batch.start_state)
+        logp = policy.log_probs(out.hidden)  # [N, T*B, A]
+        actions = batch.actions.reshape(T * B, N)  # [R, N]
+        chosen = logp.gather(-1, actions.T[..., None]).squeeze(-1)  # [N, R]
+        probs = logp.exp()
+        entropy = -torch.where(probs > 0, probs * logp, torch.zeros_like(probs)).sum(-1)  # [N, R]
+        values = policy.values(out.hidden, actions)  # [N, R]
+        ret = returns.reshape(T * B, N).T  # [N, R]
+        adv = advantages.reshape(T * B, N).T
+        terms = {
+            "policy_loss": -(chosen * adv).mean(dim=1).sum(),
+            "value_loss": cfg.value_coef * ((ret - values) ** 2).mean(dim=1).sum(),
+            "entropy_loss": -cfg.entropy_coef * entropy.mean(dim=1).sum(),
+        }
+        aux_loss, logs = policy.protocol.auxiliary_loss(out.aux, batch)
+        if aux_loss.requires_grad:
+            terms["imag_loss"] = aux_loss
+        logs["entropy"] = float(entropy.detach().mean())
+        return terms, logs

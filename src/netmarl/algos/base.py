@@ -1,0 +1,159 @@
+"""What every communication protocol shares: the context it is built from and its interface.
+
+A protocol decides only what enters each agent's LSTM cell (algo_spec section 2):
+
+* :meth:`CommProtocol.encode` runs once over a whole ``[T, B]`` batch and returns the *static*
+  part of the LSTM input (everything that does not depend on the recurrent state: state and
+  fingerprint encoders), plus any tensors the step needs later;
+* :meth:`CommProtocol.message` runs once per control step and returns the *dynamic* part, built
+  from the neighbours' hidden states ``h_{N_i,t-1}`` (NeurComm, CommNet, DIAL) and imagined
+  states (ImagComm).
+
+The two parts are concatenated (``combine = "concat"``) or added (``"sum"``) into the LSTM input.
+The trainer, buffer, losses, heads and optimiser are shared (:mod:`netmarl.algos.policy`,
+:mod:`netmarl.algos.a2c`).
+
+Layout: agent-first, ``[N, R, F]`` with ``R = T * B`` rows for ``encode`` and ``R = B`` for
+``message``; ``D`` is the largest neighbour count of the communication graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+from torch import nn
+
+from netmarl.config import StrictModel
+from netmarl.envs.base import EnvSpec
+from netmarl.graph import AgentGraph
+
+__all__ = ["ProtocolContext", "CommProtocol", "NoOptions", "Encoded"]
+
+
+class NoOptions(StrictModel):
+    """Protocols without options of their own."""
+
+
+@dataclass
+class Encoded:
+    """Output of :meth:`CommProtocol.encode`: ``static [N, R, F_static]`` plus named extras."""
+
+    static: torch.Tensor
+    extras: dict[str, torch.Tensor]
+
+
+class ProtocolContext:
+    """Sizes, masks and neighbour tables a protocol is built from.
+
+    Args:
+        spec: the scenario's spec (per-agent state and action sizes).
+        graph: the communication graph (the scenario's graph, or its k-hop closure).
+        hidden: width of every encoder and of the LSTM (64 in every reference config).
+        generator: torch generator for weight initialisation.
+    """
+
+    def __init__(self, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
+                 generator: torch.Generator | None = None):
+        if graph.n_agents != spec.n_agents:
+            raise ValueError(f"graph has {graph.n_agents} agents, spec has {spec.n_agents}")
+        self.spec, self.graph, self.hidden, self.generator = spec, graph, hidden, generator
+        self.n_agents, self.obs_dim, self.n_actions = spec.n_agents, spec.obs_dim, spec.n_actions
+        index, mask = graph.neighbor_index("ascending")
+        self.nbr_index = torch.as_tensor(index)  # [N, D]
+        self.nbr_mask = torch.as_tensor(mask)  # [N, D]
+        self.max_degree = index.shape[1]
+        self.obs_mask = torch.as_tensor(spec.obs_mask)  # [N, S]
+        self.action_mask = torch.as_tensor(spec.action_mask)  # [N, A]
+        self.has_neighbors = self.nbr_mask.any(dim=1)  # [N]
+        self._nbr_weight = self.nbr_mask.to(torch.float32)[:, :, None, None]  # [N, D, 1, 1]
+
+    def gather(self, x: torch.Tensor) -> torch.Tensor:
+        """Neighbours' rows, concatenated: ``x [N, R, F] -> [N, R, D * F]`` (zeros as padding)."""
+        n, r, f = x.shape
+        picked = x.index_select(0, self.nbr_index.flatten()).view(n, self.max_degree, r, f)
+        picked = picked * self._nbr_weight  # padding slots -> 0
+        return picked.permute(0, 2, 1, 3).reshape(n, r, self.max_degree * f)
+
+    def neighbor_mean(self, x: torch.Tensor) -> torch.Tensor:
+        """Mean over real neighbours: ``x [N, R, F] -> [N, R, F]`` (0 for agents without any)."""
+        n, r, f = x.shape
+        picked = x.index_select(0, self.nbr_index.flatten()).view(n, self.max_degree, r, f)
+        count = self.nbr_mask.sum(dim=1).clamp(min=1).to(x.dtype)[:, None, None]
+        return (picked * self._nbr_weight).sum(dim=1) / count
+
+    def neighborhood_mask(self, own: torch.Tensor, include_self: bool = True) -> torch.Tensor:
+        """Real entries of ``[own_i, own_j1, ..., own_jD]`` inputs, ``[N, (1 + D) * F]`` bool.
+
+        Args:
+            own: ``[N, F]`` bool, each agent's real entries of one block (state or actions).
+            include_self: prepend the agent's own block.
+        """
+        blocks = own[self.nbr_index] & self.nbr_mask[:, :, None]  # [N, D, F]
+        blocks = blocks.reshape(self.n_agents, -1)
+        return torch.cat([own, blocks], dim=1) if include_self else blocks
+
+    def block_mask(self, width: int, active: torch.Tensor | None = None) -> torch.Tensor:
+        """``[N, width]`` bool, True for agents in ``active`` (default: those with neighbours)."""
+        active = self.has_neighbors if active is None else active
+        return active[:, None].expand(self.n_agents, width).clone()
+
+
+class CommProtocol(nn.Module):
+    """Base class: one subclass per algorithm, in its own small file.
+
+    Subclasses set ``static_size`` and ``dynamic_size`` (``0`` when there is no per-step
+    message) in ``__init__`` and implement :meth:`encode` and, if ``dynamic_size > 0``,
+    :meth:`message`. ``lstm_in_mask`` marks the LSTM inputs each agent really has.
+    """
+
+    key: ClassVar[str]
+    Options: ClassVar[type[StrictModel]] = NoOptions
+    combine: ClassVar[str] = "concat"
+    #: hop radius of the communication graph this protocol wants (NeurComm-2Hop: 2)
+    hops: ClassVar[int] = 1
+
+    def __init__(self, ctx: ProtocolContext, options: StrictModel):
+        super().__init__()
+        self.ctx, self.options = ctx, options
+        self.static_size = 0
+        self.dynamic_size = 0
+
+    @property
+    def lstm_input_size(self) -> int:
+        if self.combine == "sum":
+            return self.static_size
+        return self.static_size + self.dynamic_size
+
+    def lstm_in_mask(self) -> torch.Tensor | None:
+        """``[N, lstm_input_size]`` bool of real LSTM inputs, or None if all are real."""
+        return None
+
+    def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
+        """Static LSTM input from ``obs [N, R, S]`` and ``fingerprints [N, R, A]`` (pi_{t-1})."""
+        raise NotImplementedError
+
+    def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Dynamic LSTM input ``[N, B, dynamic_size]`` at one step, and auxiliary outputs.
+
+        Args:
+            extras: this step's rows of :attr:`Encoded.extras`, each ``[N, B, *]``.
+            h_prev: every agent's hidden state of the previous step, ``[N, B, H]``.
+        """
+        raise NotImplementedError
+
+    def auxiliary_loss(self, aux: dict[str, torch.Tensor], batch: Any
+                       ) -> tuple[torch.Tensor, dict[str, float]]:
+        """Extra loss terms (ImagComm's imagination loss); zero for most protocols.
+
+        Args:
+            aux: per-step auxiliary outputs of :meth:`message`, stacked over time ``[T, ...]``.
+            batch: the rollout batch (:class:`netmarl.algos.a2c.Batch`).
+        """
+        return torch.zeros(()), {}
+
+    @torch.no_grad()
+    def after_update(self, policy: nn.Module) -> None:
+        """Hook run after every optimiser step (consensus averaging for IA2C-CU)."""

@@ -1,0 +1,46 @@
+"""CommNet (MA2C_CNET): mean-pooled hidden-state communication (algo_spec 2.5).
+
+PROTOCOL: LSTM input is the *sum* ``act(FC([s_i, s_{N_i}])) + FC(mean_{j in N_i} h_{j,t-1})``
+with a linear message term. ``act`` is relu as in the reference PyTorch code; the TF code and the
+paper's appendix use tanh (``activation: tanh``). Fingerprints are unused, as in the reference.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+
+from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
+from netmarl.config import StrictModel
+from netmarl.nn import StackedLinear
+
+
+class CommNetOptions(StrictModel):
+    activation: Literal["relu", "tanh"] = "relu"
+
+
+class CommNet(CommProtocol):
+    key = "commnet"
+    Options = CommNetOptions
+    combine = "sum"
+
+    def __init__(self, ctx: ProtocolContext, options: CommNetOptions):
+        super().__init__(ctx, options)
+        n, s, h, g = ctx.n_agents, ctx.obs_dim, ctx.hidden, ctx.generator
+        self.state_encoder = StackedLinear(n, (1 + ctx.max_degree) * s, h,
+                                           in_mask=ctx.neighborhood_mask(ctx.obs_mask),
+                                           generator=g)
+        self.msg_encoder = StackedLinear(n, h, h, in_mask=ctx.block_mask(h), generator=g)
+        self.act = torch.relu if options.activation == "relu" else torch.tanh
+        self.static_size = self.dynamic_size = h
+        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]
+
+    def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
+        s_v = torch.cat([obs, self.ctx.gather(obs)], dim=-1)
+        return Encoded(self.act(self.state_encoder(s_v)), {})
+
+    def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        # Linear message term, zero for agents that receive nothing (bias included).
+        return self.msg_encoder(self.ctx.neighbor_mean(h_prev)) * self._has_nbr, {}

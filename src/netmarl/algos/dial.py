@@ -1,0 +1,53 @@
+"""DIAL (MA2C_DIAL): differentiable inter-agent learning (algo_spec 2.6).
+
+PROTOCOL: LSTM input is the *sum*::
+
+    relu(FC([s_i, s_{N_i}])) + relu(FC([m_{j1}, ..., m_{jn}])) + onehot_64(argmax pi_{i,t-1})
+
+with ``m_j = h_{j,t-1}`` (reference PyTorch) or, with ``sender_layer: true``, ``m_j =
+relu(FC_j(h_{j,t-1}))`` computed by the sender (TF, and the paper's "relu(relu(h))"). The one-hot
+marks the arg-max of the agent's own previous policy (index 0 at episode start) and, as in the
+reference, is added only for agents with neighbours. Needs ``A_max <= hidden``.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
+from netmarl.config import StrictModel
+from netmarl.nn import StackedLinear
+
+
+class DIALOptions(StrictModel):
+    sender_layer: bool = False
+
+
+class DIAL(CommProtocol):
+    key = "dial"
+    Options = DIALOptions
+    combine = "sum"
+
+    def __init__(self, ctx: ProtocolContext, options: DIALOptions):
+        super().__init__(ctx, options)
+        n, s, h, d, g = ctx.n_agents, ctx.obs_dim, ctx.hidden, ctx.max_degree, ctx.generator
+        if ctx.n_actions > h:
+            raise ValueError(f"DIAL needs n_actions <= hidden ({ctx.n_actions} > {h})")
+        self.state_encoder = StackedLinear(n, (1 + d) * s, h, in_mask=ctx.neighborhood_mask(
+            ctx.obs_mask), generator=g)
+        self.msg_encoder = StackedLinear(n, d * h, h, in_mask=ctx.neighborhood_mask(
+            torch.ones(n, h, dtype=torch.bool), include_self=False), generator=g)
+        self.sender = StackedLinear(n, h, h, generator=g) if options.sender_layer else None
+        self.static_size = self.dynamic_size = h
+        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]
+
+    def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
+        e_s = torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
+        own_prev = fingerprints.argmax(dim=-1)  # [N, R]; uniform start -> index 0
+        onehot = torch.nn.functional.one_hot(own_prev, self.ctx.hidden).to(obs.dtype)
+        return Encoded(e_s + onehot * self._has_nbr, {})
+
+    def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        sent = torch.relu(self.sender(h_prev)) if self.sender is not None else h_prev
+        return torch.relu(self.msg_encoder(self.ctx.gather(sent))) * self._has_nbr, {}

@@ -1,0 +1,38 @@
+"""IA2C-FP: IA2C plus the neighbours' fingerprints (their previous policies; algo_spec 2.2).
+
+PROTOCOL: ``[relu(FC(s_{V_i})), relu(FC(pi_{N_i,t-1}))]`` (128) enters the LSTM. Agents without
+neighbours have only the state branch (their fingerprint inputs are masked to zero).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
+from netmarl.config import StrictModel
+from netmarl.nn import StackedLinear
+
+
+class IA2CFingerprint(CommProtocol):
+    key = "ia2c_fp"
+
+    def __init__(self, ctx: ProtocolContext, options: StrictModel):
+        super().__init__(ctx, options)
+        d, s, a, n, h = ctx.max_degree, ctx.obs_dim, ctx.n_actions, ctx.n_agents, ctx.hidden
+        g = ctx.generator
+        self.state_encoder = StackedLinear(n, (1 + d) * s, h, in_mask=ctx.neighborhood_mask(
+            ctx.obs_mask), generator=g)
+        self.fp_encoder = StackedLinear(n, d * a, h, in_mask=ctx.neighborhood_mask(
+            ctx.action_mask, include_self=False), generator=g)
+        self.static_size = 2 * h
+        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]  # [N, 1, 1]
+
+    def lstm_in_mask(self) -> torch.Tensor:
+        h = self.ctx.hidden
+        return torch.cat([self.ctx.block_mask(h, torch.ones_like(self.ctx.has_neighbors)),
+                          self.ctx.block_mask(h)], dim=1)
+
+    def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
+        e_s = torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
+        e_p = torch.relu(self.fp_encoder(self.ctx.gather(fingerprints))) * self._has_nbr
+        return Encoded(torch.cat([e_s, e_p], dim=-1), {})  # [N, R, 2H]

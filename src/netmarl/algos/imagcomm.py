@@ -1,0 +1,145 @@
+"""ImagComm: predictive communication by imagination (paper sections 4.3-4.4, App. B;
+algo_spec 3.2 for the concrete architecture, 3.3 for the readings chosen).
+
+PROTOCOL, per agent ``j`` at step ``t`` (all widths 64), on top of NeurComm::
+
+    e_s,j        = relu(FC([s_{j,t}, s_{N_j,t}]))           NeurComm's state encoder (A2)
+    z_j^0        = f_j = tanh(FC_f([e_s,j, h_{j,t-1}]))     abstract state s^_{j,t}    (A1)
+    z_j^tau      = W^_j(z_j^{tau-1}) = tanh(FC_2(relu(FC_1(z))))   tau = 1..k          (A5, A14)
+    b_{j,t}      = [z_j^1, ..., z_j^k]                        predictive message (k = 1: 64)
+    e_b,i        = relu(FC_b([b_{j,t} for j in N_i]))         receiver side
+    LSTM input_i = [e_s,i, e_p,i, e_m,i, e_b,i]                (256 for k = 1)
+
+Imagination loss (6c) for agent ``i``, on the same batch and in the same optimiser step as the
+RL losses (A8)::
+
+    target_{i,t+tau} = g_i(s_{i,t+tau}) = tanh(FC_g(s_{i,t+tau}))          (A3: embedding)
+    L_imag,i = alpha * sqrt(mean over (t, b, tau, dims) of (z_i^tau - target)^2)   (A6: RMSE)
+
+Options (documented readings of the paper's ambiguities):
+
+* ``imag_weight`` alpha (1 for Grid and CACC, 0.1 for Monaco);
+* ``target``: ``"embedding"`` (default) or ``"raw"`` (predict the raw next state through a
+  linear decoder; loss over each agent's real state entries only);
+* ``detach_target``: stop gradients into ``g`` (A4). Off by default, as written; the batch
+  variance of the target is logged to detect the collapsed solution (``g`` constant);
+* ``imagination_steps`` k >= 1 (A14) and ``coupling``: ``"local"`` rolls each agent's world
+  model on its own abstract state, exactly A14. A local roll adds no graph reach, so k > 1
+  predicts further in time but carries no farther information than k = 1. ``"neighbors"`` feeds
+  every roll after the first with the mean of the neighbours' previous roll, so each extra step
+  of imagination reaches one hop further (the paper's Proposition 1: information k steps
+  earlier). For k = 1 the two are identical.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import torch
+from pydantic import Field
+
+from netmarl.algos.base import Encoded, ProtocolContext
+from netmarl.algos.neurcomm import NeurComm
+from netmarl.config import StrictModel
+from netmarl.nn import StackedLinear
+
+
+class ImagCommOptions(StrictModel):
+    imag_weight: float = Field(1.0, ge=0, description="alpha of loss (6c)")
+    target: Literal["embedding", "raw"] = "embedding"
+    detach_target: bool = False
+    imagination_steps: int = Field(1, ge=1, le=16, description="k of b = s^_{t+1..t+k}")
+    coupling: Literal["local", "neighbors"] = "local"
+
+
+class ImagComm(NeurComm):
+    key = "imagcomm"
+    Options = ImagCommOptions
+
+    def __init__(self, ctx: ProtocolContext, options: ImagCommOptions):
+        super().__init__(ctx, options)
+        n, h, s, d, g = ctx.n_agents, ctx.hidden, ctx.obs_dim, ctx.max_degree, ctx.generator
+        k = options.imagination_steps
+        self.k = k
+        self.abstract = StackedLinear(n, 2 * h, h, generator=g)  # f_j
+        self.world_1 = StackedLinear(n, h, h, generator=g)  # W^ hidden layer
+        self.world_2 = StackedLinear(n, h, h, generator=g)  # W^ output layer
+        self.coupled_1 = (StackedLinear(n, 2 * h, h, generator=g)
+                          if options.coupling == "neighbors" and k > 1 else None)
+        raw = options.target == "raw"
+        self.decoder = StackedLinear(n, h, s, out_mask=ctx.obs_mask, generator=g) if raw else None
+        self.target_encoder = None if raw else StackedLinear(n, s, h, in_mask=ctx.obs_mask,
+                                                             generator=g)  # g_i
+        width = s if raw else h
+        self.belief_encoder = StackedLinear(n, d * k * width, h, in_mask=ctx.neighborhood_mask(
+            torch.ones(n, k * width, dtype=torch.bool), include_self=False), generator=g)
+        self.dynamic_size = 2 * h  # [e_m, e_b]
+
+    # ------------------------------------------------------------------ phase A: imagine
+    def imagine(self, e_s: torch.Tensor, h_prev: torch.Tensor) -> torch.Tensor:
+        """Every agent's k predictions ``[k, N, B, F]`` from ``e_s, h_prev [N, B, H]``."""
+        z = torch.tanh(self.abstract(torch.cat([e_s, h_prev], dim=-1)))  # s^_{j,t}
+        preds = []
+        for tau in range(self.k):
+            if tau > 0 and self.coupled_1 is not None:
+                hidden = self.coupled_1(torch.cat([z, self.ctx.neighbor_mean(z)], dim=-1))
+            else:
+                hidden = self.world_1(z)
+            z = torch.tanh(self.world_2(torch.relu(hidden)))  # s^_{j,t+tau+1}
+            preds.append(self.decoder(z) if self.decoder is not None else z)
+        return torch.stack(preds)
+
+    # ------------------------------------------------------------------ phases B and C
+    def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        preds = self.imagine(extras["e_s"], h_prev)  # [k, N, B, F]
+        k, n, b, f = preds.shape
+        beliefs = preds.permute(1, 2, 0, 3).reshape(n, b, k * f)  # b_{j,t}
+        e_b = torch.relu(self.belief_encoder(self.ctx.gather(beliefs))) * self._has_nbr
+        return torch.cat([self.encode_messages(h_prev), e_b], dim=-1), {"imagined": preds}
+
+    # ------------------------------------------------------------------ loss (6c)
+    def imagination_targets(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """``next_obs [T, B, N, S]`` -> targets ``[N, T, B, F]`` (embedding or raw)."""
+        t, b, n, s = next_obs.shape
+        x = next_obs.permute(2, 0, 1, 3).reshape(n, t * b, s)
+        if self.target_encoder is not None:
+            x = torch.tanh(self.target_encoder(x))
+            if self.options.detach_target:
+                x = x.detach()
+        return x.view(n, t, b, -1)
+
+    def auxiliary_loss(self, aux: dict[str, torch.Tensor], batch: Any
+                       ) -> tuple[torch.Tensor, dict[str, float]]:
+        """alpha * sum_i RMSE_i over every prediction whose target lies inside the batch."""
+        preds = aux["imagined"]  # [T, k, N, B, F]
+        targets = self.imagination_targets(batch.next_obs)  # [N, T, B, F]
+        T = preds.shape[0]
+        dims = (self.ctx.obs_mask.to(preds.dtype)[:, None, :] if self.decoder is not None
+                else torch.ones(self.ctx.n_agents, 1, preds.shape[-1]))  # [N, 1, F]
+        sq_sum = torch.zeros(self.ctx.n_agents)
+        count = torch.zeros(self.ctx.n_agents)
+        for tau in range(self.k):
+            # prediction z^{tau+1} made at t targets s_{t+tau+1} = next_obs[t + tau]
+            valid = self._valid_rows(batch.done, tau)  # [T - tau, B]
+            err = (preds[: T - tau, tau] - targets[:, tau:].transpose(0, 1)) ** 2  # [T-tau,N,B,F]
+            w = valid[:, None, :, None] * dims[None]  # [T-tau, N, B, F]
+            sq_sum = sq_sum + (err * w).sum(dim=(0, 2, 3))
+            count = count + w.expand_as(err).sum(dim=(0, 2, 3))
+        rmse = torch.sqrt(sq_sum / count.clamp(min=1) + 1e-12)  # [N]
+        loss = self.options.imag_weight * rmse.sum()
+        with torch.no_grad():
+            logs = {"imag_rmse": float(rmse.mean()),
+                    "imag_sse": float(sq_sum.sum() / count.clamp(min=1).mean()),
+                    "imag_target_var": float(targets.reshape(self.ctx.n_agents, -1,
+                                                             targets.shape[-1]).var(dim=1).mean())}
+        return loss, logs
+
+    @staticmethod
+    def _valid_rows(done: torch.Tensor, tau: int) -> torch.Tensor:
+        """``[T - tau, B]``: 1 where steps ``t .. t+tau-1`` end no episode (target in reach)."""
+        T = done.shape[0]
+        ok = torch.ones(T - tau, done.shape[1])
+        for lag in range(tau):
+            ok = ok * (1.0 - done[lag: T - tau + lag].to(ok.dtype))
+        return ok

@@ -1,0 +1,62 @@
+"""NeurComm (MA2C_NC): differentiable neural communication (algo_spec 2.4).
+
+PROTOCOL, per agent ``i`` with neighbours ``N_i`` (ascending index), per step ``t``::
+
+    e_s = relu(FC([s_{i,t}, s_{N_i,t}]))          state of the neighbourhood
+    e_p = relu(FC(pi_{N_i,t-1}))                  neighbours' fingerprints
+    e_m = relu(FC(h_{N_i,t-1}))                   neighbours' hidden states (the message)
+    LSTM input = [e_s, e_p, e_m]                  (192; 64 for agents without neighbours)
+
+Messages are the raw hidden states, differentiable across agents within a batch; state
+information from distance ``d`` arrives with delay ``d - 1`` (the paper's Lemma 1).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
+from netmarl.config import StrictModel
+from netmarl.nn import StackedLinear
+
+
+class NeurComm(CommProtocol):
+    key = "neurcomm"
+
+    def __init__(self, ctx: ProtocolContext, options: StrictModel):
+        super().__init__(ctx, options)
+        d, s, a, n, h = ctx.max_degree, ctx.obs_dim, ctx.n_actions, ctx.n_agents, ctx.hidden
+        g = ctx.generator
+        self.state_encoder = StackedLinear(n, (1 + d) * s, h, in_mask=ctx.neighborhood_mask(
+            ctx.obs_mask), generator=g)
+        self.fp_encoder = StackedLinear(n, d * a, h, in_mask=ctx.neighborhood_mask(
+            ctx.action_mask, include_self=False), generator=g)
+        self.msg_encoder = StackedLinear(n, d * h, h, in_mask=ctx.neighborhood_mask(
+            torch.ones(n, h, dtype=torch.bool), include_self=False), generator=g)
+        self.static_size = 2 * h
+        self.dynamic_size = h
+        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]  # [N, 1, 1]
+
+    def lstm_in_mask(self) -> torch.Tensor:
+        h, ctx = self.ctx.hidden, self.ctx
+        everyone = torch.ones_like(ctx.has_neighbors)
+        blocks = [ctx.block_mask(h, everyone), ctx.block_mask(h)]
+        blocks += [ctx.block_mask(h)] * (self.dynamic_size // h)
+        return torch.cat(blocks, dim=1)
+
+    def encode_state(self, obs: torch.Tensor) -> torch.Tensor:
+        """``e_s = relu(FC(s_V))``: ``obs [N, R, S] -> [N, R, H]``."""
+        return torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
+
+    def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
+        e_s = self.encode_state(obs)
+        e_p = torch.relu(self.fp_encoder(self.ctx.gather(fingerprints))) * self._has_nbr
+        return Encoded(torch.cat([e_s, e_p], dim=-1), {"e_s": e_s})  # static [N, R, 2H]
+
+    def encode_messages(self, h_prev: torch.Tensor) -> torch.Tensor:
+        """``e_m = relu(FC(h_{N_i,t-1}))``: ``h_prev [N, B, H] -> [N, B, H]``."""
+        return torch.relu(self.msg_encoder(self.ctx.gather(h_prev))) * self._has_nbr
+
+    def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        return self.encode_messages(h_prev), {}

@@ -1,0 +1,165 @@
+"""The networked actor-critic shared by every algorithm: protocol -> LSTM -> actor and critic.
+
+Per agent ``i`` (algo_spec section 2, "Common heads"):
+
+* LSTM: ``(h_{i,t}, c_{i,t}) = LSTMCell(x_{i,t}, (h, c)_{i,t-1} * (1 - first_t))`` where the
+  protocol builds ``x_{i,t}`` and ``first_t`` marks the first step of an episode;
+* actor: ``pi_i = softmax(FC(h_{i,t}))`` over the agent's valid actions;
+* critic: ``V_i = FC([h_{i,t}, one-hot(a_{j,t}) for j in N_i])`` with the neighbours' *current*
+  sampled actions.
+
+Reference quirk Q1 (algo_spec 5.1) is fixed: the rollout's value comes from the same hidden state
+as its policy, in one call, instead of a second LSTM step on the same observation.
+
+Shapes: ``T`` steps, ``B`` env copies, ``N`` agents, ``S`` = S_max, ``A`` = A_max, ``H`` hidden.
+Environment-facing tensors are ``[T, B, N, *]``; inside, agent-first ``[N, T*B, *]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from netmarl.algos.base import CommProtocol, ProtocolContext
+from netmarl.nn import StackedLinear, StackedLSTMCell, masked_log_softmax
+
+__all__ = ["NetworkedPolicy", "Unrolled", "ActStep"]
+
+State = tuple[torch.Tensor, torch.Tensor]
+
+
+@dataclass
+class Unrolled:
+    """Result of :meth:`NetworkedPolicy.unroll`."""
+
+    hidden: torch.Tensor  # [N, T*B, H]  h_{i,t} for every step (agent-first)
+    state: State  # final (h, c), each [N, B, H]
+    aux: dict[str, torch.Tensor]  # protocol outputs stacked over time, [T, ...]
+
+
+@dataclass
+class ActStep:
+    """One rollout decision for every copy and agent."""
+
+    actions: torch.Tensor  # [B, N] int64
+    probs: torch.Tensor  # [B, N, A]  (zero on invalid actions)
+    log_prob: torch.Tensor  # [B, N]
+    value: torch.Tensor  # [B, N]
+    state: State  # (h, c) after this step, each [N, B, H]
+
+
+def to_agent_first(x: torch.Tensor) -> torch.Tensor:
+    """``[T, B, N, F] -> [N, T*B, F]``."""
+    t, b, n, f = x.shape
+    return x.permute(2, 0, 1, 3).reshape(n, t * b, f)
+
+
+class NetworkedPolicy(nn.Module):
+    """All agents' actor-critics in one module; per-agent weights are stacked.
+
+    Args:
+        ctx: sizes, masks and the communication graph.
+        protocol: the algorithm's communication protocol (built on the same ``ctx``).
+    """
+
+    def __init__(self, ctx: ProtocolContext, protocol: CommProtocol):
+        super().__init__()
+        self.ctx, self.protocol = ctx, protocol
+        n, h, a, g = ctx.n_agents, ctx.hidden, ctx.n_actions, ctx.generator
+        self.lstm = StackedLSTMCell(n, protocol.lstm_input_size, h,
+                                    in_mask=protocol.lstm_in_mask(), generator=g)
+        self.actor = StackedLinear(n, h, a, out_mask=ctx.action_mask, generator=g)
+        critic_mask = torch.cat([torch.ones(n, h, dtype=torch.bool),
+                                 ctx.neighborhood_mask(ctx.action_mask, include_self=False)], 1)
+        self.critic = StackedLinear(n, h + ctx.max_degree * a, 1, in_mask=critic_mask,
+                                    generator=g)
+
+    # ------------------------------------------------------------------ recurrent trunk
+    def initial_state(self, num_envs: int) -> State:
+        zeros = torch.zeros(self.ctx.n_agents, num_envs, self.ctx.hidden)
+        return zeros, zeros.clone()
+
+    def unroll(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
+               state: State) -> Unrolled:
+        """Run the trunk over ``T`` steps.
+
+        Args:
+            obs: ``[T, B, N, S]`` own states.
+            fingerprints: ``[T, B, N, A]`` every agent's policy of the previous step.
+            first: ``[T, B]`` bool, True where a step starts an episode (state is zeroed).
+            state: ``(h, c)`` before the first step, each ``[N, B, H]``.
+        """
+        T, B, N, _ = obs.shape
+        if N != self.ctx.n_agents or obs.shape[-1] != self.ctx.obs_dim:
+            raise ValueError(f"obs must be [T, B, N={self.ctx.n_agents}, S={self.ctx.obs_dim}]"
+                             f", got {tuple(obs.shape)}")
+        enc = self.protocol.encode(to_agent_first(obs), to_agent_first(fingerprints))
+        static_w = self.lstm.weight_ih[:, : enc.static.shape[-1]]
+        static_gates = torch.baddbmm(self.lstm.bias, enc.static, static_w).view(N, T, B, -1)
+        extras = {k: v.view(N, T, B, *v.shape[2:]) for k, v in enc.extras.items()}
+        keep = (~first).to(obs.dtype)[:, None, :, None]  # [T, 1, B, 1]
+        dyn_w = self._dynamic_weight()
+        h, c = state
+        hiddens, aux_steps = [], []
+        for t in range(T):
+            h, c = h * keep[t], c * keep[t]
+            gates = static_gates[:, t]
+            if self.protocol.dynamic_size:
+                dyn, aux = self.protocol.message({k: v[:, t] for k, v in extras.items()}, h)
+                gates = torch.baddbmm(gates, dyn, dyn_w)
+                aux_steps.append(aux)
+            h, c = self.lstm(None, (h, c), gates_x=gates)
+            hiddens.append(h)
+        hidden = torch.stack(hiddens, dim=1).view(N, T * B, -1)  # [N, T*B, H]
+        aux = {k: torch.stack([s[k] for s in aux_steps]) for k in (aux_steps[0] if aux_steps
+                                                                   else {})}
+        return Unrolled(hidden, (h, c), aux)
+
+    def _dynamic_weight(self) -> torch.Tensor:
+        """The LSTM input-weight rows that multiply the per-step message, ``[N, F_dyn, 4H]``."""
+        if self.protocol.combine == "sum":
+            return self.lstm.weight_ih
+        return self.lstm.weight_ih[:, self.protocol.static_size:]
+
+    # ------------------------------------------------------------------ heads
+    def log_probs(self, hidden: torch.Tensor) -> torch.Tensor:
+        """``hidden [N, R, H] -> log pi [N, R, A]`` (``-inf`` on invalid actions)."""
+        return masked_log_softmax(self.actor(hidden), self.ctx.action_mask[:, None, :])
+
+    def values(self, hidden: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``hidden [N, R, H]``, ``actions [R, N]`` -> ``V [N, R]`` (neighbours' actions)."""
+        onehot = nn.functional.one_hot(actions.T, self.ctx.n_actions).to(hidden.dtype)
+        return self.critic(torch.cat([hidden, self.ctx.gather(onehot)], dim=-1)).squeeze(-1)
+
+    # ------------------------------------------------------------------ acting
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
+            state: State, generator: torch.Generator | None = None, greedy: bool = False
+            ) -> ActStep:
+        """One decision: ``obs [B, N, S]``, ``fingerprints [B, N, A]``, ``first [B]``.
+
+        Actions are sampled (``greedy=False``) or the arg-max (CACC evaluation, algo_spec 4.2).
+        """
+        out = self.unroll(obs[None], fingerprints[None], first[None], state)
+        logp = self.log_probs(out.hidden)  # [N, B, A]
+        probs = logp.exp()
+        if greedy:
+            actions = probs.argmax(dim=-1)  # [N, B]
+        else:
+            n, b, a = probs.shape
+            actions = torch.multinomial(probs.reshape(n * b, a), 1, generator=generator)
+            actions = actions.view(n, b)
+        value = self.values(out.hidden, actions.T)  # [N, B]
+        chosen = logp.gather(-1, actions[..., None]).squeeze(-1)
+        return ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.T, value.T,
+                       out.state)
+
+    @torch.no_grad()
+    def bootstrap_value(self, obs: torch.Tensor, fingerprints: torch.Tensor,
+                        first: torch.Tensor, state: State,
+                        generator: torch.Generator | None = None) -> torch.Tensor:
+        """``V(h_{t_B}, fresh a_N)`` for the step after a batch, ``[B, N]``, without moving
+        the rollout state (the reference's double step at batch boundaries, Q2, is avoided)."""
+        return self.act(obs, fingerprints, first, state, generator).value

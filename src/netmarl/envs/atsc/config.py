@@ -1,0 +1,96 @@
+"""Typed configuration of the two ATSC scenarios (env_spec 1.1-1.5, 5.1)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from netmarl.config import StrictModel
+
+__all__ = ["ATSCConfig", "SCENARIO_DEFAULTS"]
+
+#: Values that differ between the two scenarios (env_spec 5.1); applied before user overrides.
+SCENARIO_DEFAULTS: dict[str, dict[str, object]] = {
+    "grid": {"norm_wave": 5.0, "clip_wave": 2.0},
+    "monaco": {"norm_wave": 1.0, "clip_wave": None},
+}
+
+
+class ATSCConfig(StrictModel):
+    """Settings of ``atsc_grid`` / ``atsc_monaco``; defaults are the reference's final configs.
+
+    Attributes:
+        scenario: ``"grid"`` or ``"monaco"`` (set by the scenario name).
+        n_rows / n_cols: grid size (grid only; the reference is 5 x 5).
+        delta_time: seconds per control step (yellow + green), integer since SUMO steps 1 s.
+        yellow_time: seconds of the transition string at the start of each step.
+        episode_seconds: simulated seconds per episode (3600 = 720 steps); shorten for tests.
+        norm_wave / clip_wave: wave = count / norm_wave, clipped to [0, clip_wave] (None: no clip).
+        peak_flow1 / peak_flow2: grid demand peaks (veh/h) of env_spec 2.4.
+        flow_rate: Monaco veh/h per active flow (env_spec 3.2).
+        speed_dev: grid vType ``speedDev``; None keeps SUMO's default (0.1 since SUMO 1.0),
+            0.0 reproduces the paper's SUMO 0.32 reading (env_spec 2.4, 10).
+        time_to_teleport: SUMO ``--time-to-teleport`` in s (600; the older Monaco branch used 300).
+        dedupe_lanes: False (faithful): one state entry per signal link, repeated lanes counted
+            per link in observation, reward and ``avg_queue`` (env_spec 9.1). True: one entry per
+            distinct incoming lane (grid state 6).
+        record_metrics: record the paper's per-second traffic rows and per-trip rows (test mode
+            only); read them with ``env.pop_records()``.
+        backend: ``"libsumo"`` (in-process, fastest) or ``"traci"`` (a SUMO server per copy).
+        gui: run ``sumo-gui`` (needs ``backend="traci"``).
+        net_file: Monaco network file; None uses the packaged MoST crop.
+        cache_dir: where compiled grid networks are cached (None: ``~/.cache/netmarl/atsc``).
+        work_dir: parent folder of the per-copy temporary folders (None: the system temp dir).
+        detector_period: grid E2 aggregation period in s; longer than an episode so that the
+            detectors never write an interval (their file is SUMO's null device anyway).
+        in_process: run a single copy inside this process (None: yes when ``num_envs == 1`` and
+            no other in-process libsumo simulation is open). B > 1 always uses worker processes.
+        worker_timeout: seconds to wait for any worker reply before raising.
+        sumo_args: extra command-line options passed to SUMO.
+        default_seed: episode seed when ``reset()`` gets none (the reference's 12).
+    """
+
+    scenario: Literal["grid", "monaco"] = "grid"
+    n_rows: int = Field(5, ge=1, le=50)
+    n_cols: int = Field(5, ge=1, le=50)
+    delta_time: int = Field(5, ge=1)
+    yellow_time: int = Field(2, ge=0)
+    episode_seconds: int = Field(3600, ge=1)
+    norm_wave: float = Field(5.0, gt=0)
+    clip_wave: float | None = Field(2.0, gt=0)
+    peak_flow1: float = Field(1100.0, ge=0)
+    peak_flow2: float = Field(925.0, ge=0)
+    flow_rate: float = Field(325.0, ge=0)
+    speed_dev: float | None = Field(None, ge=0)
+    time_to_teleport: int = Field(600)
+    dedupe_lanes: bool = False
+    record_metrics: bool = False
+    backend: Literal["libsumo", "traci"] = "libsumo"
+    gui: bool = False
+    net_file: str | None = None
+    cache_dir: str | None = None
+    work_dir: str | None = None
+    detector_period: float = Field(86400.0, gt=0)
+    in_process: bool | None = None
+    worker_timeout: float = Field(120.0, gt=0)
+    sumo_args: tuple[str, ...] = ()
+    default_seed: int = Field(12, ge=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> ATSCConfig:
+        if self.yellow_time >= self.delta_time:
+            raise ValueError(f"yellow_time ({self.yellow_time}) must be below delta_time "
+                             f"({self.delta_time})")
+        if self.gui and self.backend != "traci":
+            raise ValueError("gui=True needs backend='traci' (libsumo has no GUI)")
+        if self.episode_seconds < self.delta_time:
+            raise ValueError("episode_seconds must cover at least one control step")
+        if self.scenario == "monaco" and (self.n_rows, self.n_cols) != (5, 5):
+            raise ValueError("n_rows / n_cols apply to atsc_grid only")
+        return self
+
+    @property
+    def episode_steps(self) -> int:
+        """Control steps per episode, ``ceil(episode_seconds / delta_time)`` (env_spec 1.3)."""
+        return -(-self.episode_seconds // self.delta_time)

@@ -1,0 +1,212 @@
+"""The batched ATSC environment (``atsc_grid``, ``atsc_monaco``) over SUMO copies.
+
+Shapes: ``B = num_envs``; ``N`` agents (25 grid, 28 Monaco); ``S_max`` the padded own-state size
+(12 grid, 22 Monaco; 6 / 11 with ``dedupe_lanes``); ``A_max`` the padded action count (5 / 6).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from netmarl.envs.atsc import monaco
+from netmarl.envs.atsc.config import ATSCConfig
+from netmarl.envs.atsc.grid import GridGeometry, build_grid_network, grid_routes_xml
+from netmarl.envs.atsc.layout import Layout, grid_layout, monaco_layout
+from netmarl.envs.atsc.netfile import read_net
+from netmarl.envs.atsc.sim import CopyFiles, _Handle
+from netmarl.envs.atsc.workers import LocalCopies, WorkerPool
+from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError, check_actions, resolve_seeds
+from netmarl.graph import AgentGraph
+
+__all__ = ["ATSCEnv", "scenario_parts"]
+
+
+def _cache_dir(cfg: ATSCConfig) -> str:
+    return cfg.cache_dir or os.path.join(os.path.expanduser("~"), ".cache", "netmarl", "atsc")
+
+
+def scenario_parts(cfg: ATSCConfig) -> tuple[Layout, CopyFiles, str, AgentGraph]:
+    """Layout, static files, route-file text and agent graph of a scenario (no SUMO started).
+
+    Raises:
+        FileNotFoundError / ValueError: a missing or unreadable network file.
+    """
+    if cfg.scenario == "grid":
+        geo = GridGeometry(cfg.n_rows, cfg.n_cols)
+        folder = build_grid_network(geo, _cache_dir(cfg), cfg.detector_period)
+        net = folder / "exp.net.xml"
+        layout = grid_layout(read_net(net), geo, cfg.dedupe_lanes)
+        files = CopyFiles(str(net), str(folder / "exp.add.xml"))
+        routes = grid_routes_xml(geo, cfg.peak_flow1, cfg.peak_flow2, cfg.speed_dev)
+        graph = AgentGraph.grid(cfg.n_rows, cfg.n_cols)
+    else:
+        net = os.path.expanduser(cfg.net_file) if cfg.net_file else monaco.default_net_file()
+        layout = monaco_layout(read_net(net), cfg.dedupe_lanes)
+        files = CopyFiles(str(net), None)
+        routes = monaco.monaco_routes_xml(cfg.flow_rate)
+        graph = AgentGraph(layout.agent_ids, monaco.NEIGHBORS)
+    return layout, files, routes, graph
+
+
+class ATSCEnv(BatchedEnv):
+    """``num_envs`` SUMO copies of one traffic-signal scenario behind the batched interface.
+
+    Args:
+        cfg: the scenario config.
+        num_envs: ``B``.
+        mode: ``"train"`` or ``"test"`` (recording needs ``"test"``).
+        autoreset: see :mod:`netmarl.envs.base`.
+
+    Attributes:
+        layout: the state layout (link lanes, entries, weights) shared by all copies.
+        graph: agents sorted as the scenario orders them; grid N, E, S, W neighbour order
+            (env_spec 2.6); Monaco's directed lists (env_spec 3.3).
+    """
+
+    def __init__(self, cfg: ATSCConfig, num_envs: int = 1, mode: str = "train",
+                 autoreset: bool = True):
+        if cfg.record_metrics and mode != "test":
+            raise ValueError("record_metrics=True needs mode='test' (the paper records "
+                             "evaluation episodes only)")
+        self.config, self.num_envs, self.mode, self.autoreset = cfg, num_envs, mode, autoreset
+        self.layout, files, routes, self.graph = scenario_parts(cfg)
+        lay = self.layout
+        self.spec = EnvSpec(
+            name=f"atsc_{cfg.scenario}", agent_ids=lay.agent_ids, obs_sizes=lay.obs_sizes,
+            action_sizes=lay.action_sizes, control_interval=float(cfg.delta_time),
+            episode_steps=cfg.episode_steps, simulator="sumo", obs_low=0.0,
+            obs_high=float(cfg.clip_wave) if cfg.clip_wave is not None else np.inf,
+            extras={"phases": lay.phases, "links": lay.links, "backend": cfg.backend})
+        record = cfg.record_metrics and mode == "test"
+        kwargs = [dict(cfg=cfg, layout=lay, files=files, routes_xml=routes, copy_index=b,
+                       record=record) for b in range(num_envs)]
+        in_process = cfg.in_process
+        if in_process is None:
+            in_process = num_envs == 1 and not (cfg.backend == "libsumo" and _Handle.libsumo_busy())
+        if in_process and num_envs > 1:
+            raise ValueError("in_process=True supports num_envs=1 only (libsumo runs one "
+                             "simulation per process)")
+        pool = LocalCopies if in_process else WorkerPool
+        self._copies = pool(kwargs, timeout=cfg.worker_timeout)
+        self._t = np.zeros(num_envs, dtype=np.int64)
+        self._done = np.ones(num_envs, dtype=bool)
+        self._seeds = np.zeros(num_envs, dtype=np.int64)
+        self._started = False
+        self._closed = False
+
+    # ------------------------------------------------------------------ interface
+    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
+        """Start every copy; copy ``b`` uses SUMO seed ``seed + b`` (or ``seed[b]``).
+
+        Returns:
+            ``obs [B, N, S_max]`` float32 (all zeros: the network is empty at t = 0).
+        """
+        self._check_open()
+        seeds = resolve_seeds(seed, self.num_envs, self.config.default_seed)
+        out = self._copies.call("reset", {b: (int(s),) for b, s in enumerate(seeds)})
+        self._seeds[:] = seeds
+        self._t[:] = 0
+        self._done[:] = False
+        self._started = True
+        return np.stack([out[b] for b in range(self.num_envs)])
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Advance every copy one control step (``delta_time`` simulated seconds).
+
+        Args:
+            actions: ``[B, N]`` integers, agent ``i`` in ``0..action_sizes[i]-1``.
+
+        Returns:
+            ``obs [B, N, S_max]`` float32, ``reward [B, N]`` float32 (``-`` queue), ``done [B]``,
+            ``info`` with ``global_reward``, ``episode_seed``, ``step``, ``final_obs``.
+        """
+        self._check_open()
+        if not self._started:
+            raise EnvStateError("call reset() before step()")
+        if self._done.any():
+            b = int(np.flatnonzero(self._done)[0])
+            raise EnvStateError(f"copy {b} is done; call reset() before stepping it again")
+        a = check_actions(actions, self.spec, self.num_envs)
+        out = self._copies.call("step", {b: (a[b],) for b in range(self.num_envs)})
+        obs = np.stack([out[b][0] for b in range(self.num_envs)])  # [B, N, S_max]
+        reward = np.stack([out[b][1] for b in range(self.num_envs)])  # [B, N]
+        self._t += 1
+        done = self._t >= self.config.episode_steps
+        info = {"global_reward": reward.sum(axis=1), "episode_seed": self._seeds.copy(),
+                "step": self._t.copy(), "final_obs": obs}
+        self._done = done.copy()
+        if done.any():
+            obs = self._end_episodes(np.flatnonzero(done), obs)
+        return obs, reward, done, info
+
+    def _end_episodes(self, rows: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Finish the done copies (complete their trip records) and auto-reset them."""
+        self._copies.call("finish_episode", {int(b): () for b in rows})
+        if not self.autoreset:
+            return obs
+        seeds = self._seeds[rows] + self.num_envs
+        new = self._copies.call("reset", {int(b): (int(s),) for b, s in zip(rows, seeds)})
+        obs = obs.copy()
+        for b, s in zip(rows, seeds):
+            obs[b] = new[int(b)]
+        self._seeds[rows] = seeds
+        self._t[rows] = 0
+        self._done[rows] = False
+        return obs
+
+    @property
+    def episode_seeds(self) -> np.ndarray:
+        return self._seeds.copy()
+
+    @property
+    def step_count(self) -> np.ndarray:
+        """``[B]`` int64: control steps taken in each copy's current episode."""
+        return self._t.copy()
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        """Per copy ``[B]``: ``step``, ``sim_time`` (s), ``vehicles`` in the network, ``queue``
+        (mean reward-halting count per state entry) and ``wave`` (mean observation entry)."""
+        self._check_open()
+        out = self._copies.call("metrics")
+        keys = ("sim_time", "vehicles", "queue", "wave")
+        res = {k: np.array([out[b][k] for b in range(self.num_envs)]) for k in keys}
+        return {"step": self._t.copy(), **res}
+
+    def pop_records(self) -> dict[str, list[dict[str, Any]]]:
+        """Return and clear the recorded rows (``record_metrics=True`` in test mode).
+
+        ``"traffic"``: one row per copy and simulated second with ``copy``, ``episode_seed``,
+        ``time_sec``, ``number_total_car``, ``number_departed_car``, ``number_arrived_car``,
+        ``avg_wait_sec`` (intersection delay), ``avg_speed_mps``, ``avg_queue``, ``std_queue``
+        (env_spec 1.6). ``"trips"``: one row per finished trip of an *ended* episode, from SUMO's
+        tripinfo: ``copy``, ``episode_seed``, ``id``, ``depart_sec``, ``arrival_sec``,
+        ``duration_sec``, ``wait_step`` (waitingCount), ``wait_sec`` (waitingTime).
+        """
+        self._check_open()
+        out = self._copies.call("pop_records")
+        return {k: [row for b in range(self.num_envs) for row in out[b][k]]
+                for k in ("traffic", "trips")}
+
+    def green_mask(self) -> np.ndarray:
+        """``[N, A_max, S_max]`` float64: 1 where a state entry has a green link in a phase."""
+        return self.layout.green_mask()
+
+    def close(self) -> None:
+        """Stop every simulation and worker (safe to call twice)."""
+        if not self._closed:
+            self._closed = True
+            self._copies.close()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise EnvStateError("the environment is closed")
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass

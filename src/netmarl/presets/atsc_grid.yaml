@@ -1,0 +1,25 @@
+# ATSC Grid presets: the reference configs config_*_grid.ini (algo_spec 2.8) and, for ImagComm,
+# the NeurComm config plus alpha = 1 (algo_spec 3.2).
+defaults:
+  total_steps: 1000000        # 1M control steps: about 1389 episodes of 720 steps
+  num_envs: 1
+  log_test_episodes: false    # ATSC logs the stochastic training episode itself (algo_spec 4.1)
+  a2c:
+    batch_size: 120           # T_B; 6 updates per 720-step episode
+    gamma: 0.99
+    lr: 0.0005
+    rms_alpha: 0.99
+    rms_eps: 0.00001
+    max_grad_norm: 40.0
+    value_coef: 0.5
+    entropy_coef: 0.01
+    hidden: 64
+algos:
+  ia2c:     {a2c: {reward_norm: 100, coop_gamma: 0.9}}
+  ia2c_fp:  {a2c: {reward_norm: 100, coop_gamma: 0.95}}
+  ia2c_cu:  {a2c: {reward_norm: 100, coop_gamma: 0.9}}
+  neurcomm: {a2c: {reward_norm: 2000, coop_gamma: -1}}
+  commnet:  {a2c: {reward_norm: 2000, coop_gamma: -1}}
+  dial:     {a2c: {reward_norm: 2000, coop_gamma: -1}}
+  imagcomm: {a2c: {reward_norm: 2000, coop_gamma: -1}, protocol: {imag_weight: 1.0}}
+  neurcomm_2hop: {a2c: {reward_norm: 2000, coop_gamma: -1}}   # beyond the paper (CACC only there)

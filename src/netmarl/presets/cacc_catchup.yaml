@@ -1,0 +1,25 @@
+# CACC Catch-up presets: the reference configs config_*_catchup.ini (algo_spec 2.8, env_spec 5)
+# and, for ImagComm, the NeurComm config plus the imagination weight alpha = 1 (algo_spec 3.2).
+defaults:
+  total_steps: 1000000        # 1M control steps per run (paper, sec. 5.2)
+  num_envs: 1                 # B = 1: the paper-faithful setting
+  log_test_episodes: true     # reference CACC curve: a greedy test episode after each training one
+  a2c:
+    batch_size: 60            # T_B (n-step length); 10 updates per 600-step episode
+    gamma: 0.99
+    lr: 0.0005                # RMSprop, constant (lr_decay constant in every reference config)
+    rms_alpha: 0.99
+    rms_eps: 0.00001
+    max_grad_norm: 40.0       # joint L2 clip over all agents
+    value_coef: 0.5           # "critic lr 2.5e-4" = 5e-4 x 0.5 (algo_spec 1.5)
+    entropy_coef: 0.05
+    hidden: 64
+algos:
+  ia2c:     {a2c: {reward_norm: 800, coop_gamma: -1}}
+  ia2c_fp:  {a2c: {reward_norm: 800, coop_gamma: -1}}
+  ia2c_cu:  {a2c: {reward_norm: 800, coop_gamma: -1}}
+  neurcomm: {a2c: {reward_norm: 5000, coop_gamma: -1}}
+  commnet:  {a2c: {reward_norm: 5000, coop_gamma: -1}}
+  dial:     {a2c: {reward_norm: 5000, coop_gamma: -1}}
+  imagcomm: {a2c: {reward_norm: 5000, coop_gamma: -1}, protocol: {imag_weight: 1.0}}
+  neurcomm_2hop: {a2c: {reward_norm: 5000, coop_gamma: -1}}   # NeurComm config, 2-hop mask

@@ -1,0 +1,380 @@
+"""Training: presets, the typed run config, the rollout/update loop, logging and resume.
+
+One :class:`Trainer` owns one run: ``B`` env copies, the networked policy, the A2C learner, the
+run folder. Its loop (algo_spec 1.1) is: collect ``T_B`` control steps from every copy, one
+update, log the episodes that ended, checkpoint every ``checkpoint_every`` updates.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+from pydantic import Field, model_validator
+
+from netmarl.algos import algorithm_names, build_policy
+from netmarl.algos.a2c import A2CConfig, A2CLearner, RolloutBuffer
+from netmarl.config import ConfigError, StrictModel, build
+from netmarl.envs import make, scenario_names
+from netmarl.rollout import run_episodes, uniform_fingerprints
+
+__all__ = ["TrainConfig", "Trainer", "load_preset", "resolve_config", "TRAIN_FIELDS"]
+
+#: columns of train.csv, one row per finished training episode
+TRAIN_FIELDS = ["episode", "env_steps", "updates", "seed", "episode_steps", "train_reward",
+                "train_reward_std", "test_reward", "test_reward_std", "collided", "policy_loss",
+                "value_loss", "entropy_loss", "entropy", "imag_loss", "imag_rmse",
+                "imag_target_var", "grad_norm", "lr", "steps_per_s", "wall_s"]
+
+
+class TrainConfig(StrictModel):
+    """Everything that defines a training run (written to ``config.yaml``)."""
+
+    scenario: str
+    algo: str
+    seed: int = Field(0, ge=0, description="seeds weights, sampling and episode seeds")
+    total_steps: int = Field(1_000_000, ge=1, description="control steps to train for")
+    num_envs: int = Field(1, ge=1, description="B env copies stepped together")
+    env: dict[str, Any] = Field(default_factory=dict, description="scenario config overrides")
+    a2c: A2CConfig = Field(default_factory=A2CConfig)
+    protocol: dict[str, Any] = Field(default_factory=dict, description="protocol options")
+    log_test_episodes: bool = Field(False, description="greedy test episode per train episode")
+    checkpoint_every: int = Field(100, ge=1, description="updates between checkpoints")
+    keep_checkpoints: int = Field(3, ge=1)
+    torch_threads: int = Field(1, ge=1, description="torch intra-op threads")
+    episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
+
+    @model_validator(mode="after")
+    def _check(self) -> TrainConfig:
+        if self.scenario not in scenario_names():
+            raise ValueError(f"unknown scenario {self.scenario!r}; valid: "
+                             f"{', '.join(scenario_names())}")
+        if self.algo not in algorithm_names():
+            raise ValueError(f"unknown algorithm {self.algo!r}; valid: "
+                             f"{', '.join(algorithm_names())}")
+        return self
+
+    @property
+    def first_episode_seed(self) -> int:
+        """Training seeds ``100000 (seed + 1) + k``: disjoint from evaluation seeds 2000-2490."""
+        return (self.episode_seed_start if self.episode_seed_start is not None
+                else 100_000 * (self.seed + 1))
+
+
+def _deep_merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in extra.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, Mapping) and isinstance(
+            out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+def load_preset(scenario: str, algo: str) -> dict[str, Any]:
+    """The paper/reference hyper-parameters for ``(scenario, algo)`` as a plain dict."""
+    if scenario not in scenario_names():
+        raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(scenario_names())}")
+    if algo not in algorithm_names():
+        raise ConfigError(f"unknown algorithm {algo!r}; valid: {', '.join(algorithm_names())}")
+    text = resources.files("netmarl.presets").joinpath(f"{scenario}.yaml").read_text()
+    preset = yaml.safe_load(text)
+    merged = _deep_merge(preset["defaults"], preset["algos"].get(algo, {}))
+    return {"scenario": scenario, "algo": algo, **merged}
+
+
+def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    node = data
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"--set {key}: {p!r} is not a section")
+    node[parts[-1]] = value
+
+
+def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None = None
+                   ) -> TrainConfig:
+    """Preset + dotted overrides (``{"a2c.lr": 1e-3, "protocol.imag_weight": 10}``), validated.
+
+    Unknown keys anywhere (including scenario and protocol options) are one-line errors.
+    """
+    data = load_preset(scenario, algo)
+    for key, value in (overrides or {}).items():
+        _set_dotted(data, key, value)
+    cfg = build(TrainConfig, data, where="train config")
+    # validate the nested free-form sections now, before any simulator starts
+    from netmarl.algos import protocol_class
+
+    build(protocol_class(algo).Options, cfg.protocol, where=f"protocol ({algo})")
+    return cfg
+
+
+def _to_tensors(value: Any) -> Any:
+    """numpy arrays -> tensors, recursively (checkpoints load with ``weights_only=True``)."""
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(value.copy())
+    if isinstance(value, dict):
+        return {k: _to_tensors(v) for k, v in value.items()}
+    return value
+
+
+def _to_numpy(value: Any) -> Any:
+    if isinstance(value, torch.Tensor):
+        return value.numpy()
+    if isinstance(value, dict):
+        return {k: _to_numpy(v) for k, v in value.items()}
+    return value
+
+
+class Trainer:
+    """Train one (scenario, algorithm, seed) run.
+
+    Args:
+        config: the resolved :class:`TrainConfig`.
+        run_dir: a :class:`netmarl.runs.RunDir` to log and checkpoint into, or None (in memory).
+        progress: show a progress bar.
+    """
+
+    def __init__(self, config: TrainConfig, run_dir: Any = None, progress: bool = False):
+        self.config = cfg = config
+        torch.set_num_threads(cfg.torch_threads)
+        self.run_dir, self.progress = run_dir, progress
+        B = cfg.num_envs
+        self.env = make(cfg.scenario, num_envs=B, mode="train", **cfg.env)
+        spec = self.env.spec
+        self.policy = build_policy(cfg.algo, spec, self.env.graph, hidden=cfg.a2c.hidden,
+                                   options=cfg.protocol, seed=cfg.seed)
+        self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
+                                  cfg.total_steps)
+        self.buffer = RolloutBuffer(cfg.a2c.batch_size, B, spec.n_agents, spec.obs_dim,
+                                    spec.n_actions)
+        self.generator = torch.Generator().manual_seed(cfg.seed + 7919)
+        self.env_steps = self.updates = self.episodes = 0
+        self.wall_s = 0.0
+        self._last_logs: dict[str, float] = {}
+        self._start_rollout()
+
+    # ------------------------------------------------------------------ rollout state
+    def _start_rollout(self) -> None:
+        B = self.config.num_envs
+        self.obs = torch.from_numpy(self.env.reset(seed=self.config.first_episode_seed))
+        self.fp = uniform_fingerprints(self.env.spec, B)
+        self.first = torch.ones(B, dtype=torch.bool)
+        self.state = self.policy.initial_state(B)
+        self.ep_return = np.zeros(B)
+        self.ep_sq = np.zeros(B)
+        self.ep_len = np.zeros(B, dtype=np.int64)
+
+    def collect(self) -> list[dict[str, Any]]:
+        """Fill the buffer with ``T_B`` steps; returns the training episodes that ended."""
+        buf, start_state, ended = self.buffer, self.state, []
+        for t in range(buf.T):
+            out = self.policy.act(self.obs, self.fp, self.first, self.state, self.generator)
+            buf.obs[t], buf.fingerprints[t], buf.first[t] = self.obs, self.fp, self.first
+            buf.actions[t], buf.values[t] = out.actions, out.value
+            obs, reward, done, info = self.env.step(out.actions.numpy())
+            buf.rewards[t] = torch.from_numpy(reward)
+            buf.done[t] = torch.from_numpy(done)
+            buf.next_obs[t] = torch.from_numpy(info["final_obs"])
+            self.obs, self.state = torch.from_numpy(obs), out.state
+            self.first = torch.from_numpy(done)
+            self.fp = torch.where(self.first[:, None, None],
+                                  uniform_fingerprints(self.env.spec, len(done)), out.probs)
+            ended += self._account(info, done)
+        self.env_steps += buf.T
+        self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
+                                                      self.state, self.generator)
+        self._start_state = start_state
+        return ended
+
+    def _account(self, info: dict[str, Any], done: np.ndarray) -> list[dict[str, Any]]:
+        g = info["global_reward"]
+        self.ep_return += g
+        self.ep_sq += g * g
+        self.ep_len += 1
+        ended = []
+        for b in np.flatnonzero(done):  # only copies that just finished an episode
+            n = self.ep_len[b]
+            mean = self.ep_return[b] / n
+            ended.append({"seed": int(info["episode_seed"][b]), "episode_steps": int(n),
+                          "train_reward": mean,
+                          "train_reward_std": float(np.sqrt(max(self.ep_sq[b] / n - mean ** 2,
+                                                                0.0))),
+                          "collided": bool(info.get("collided", np.zeros_like(done))[b])})
+            self.ep_return[b] = self.ep_sq[b] = self.ep_len[b] = 0
+        return ended
+
+    # ------------------------------------------------------------------ one iteration
+    def iteration(self) -> list[dict[str, Any]]:
+        """Collect one batch, update once; returns the finished-episode log rows."""
+        t0 = time.perf_counter()
+        ended = self.collect()
+        self.learner.set_progress(self.env_steps)
+        batch = self.buffer.batch(self._bootstrap, self._start_state)
+        self._last_logs = self.learner.update(batch, self.env_steps)
+        self._last_logs["lr"] = self.learner.optimizer.param_groups[0]["lr"]
+        self.updates += 1
+        if ended and self.config.log_test_episodes:
+            self._test_episodes(ended)
+        dt = time.perf_counter() - t0
+        self.wall_s += dt
+        rows = []
+        for row in ended:
+            self.episodes += 1
+            rows.append({"episode": self.episodes, "env_steps": self.env_steps,
+                         "updates": self.updates, **row, **self._loss_columns(),
+                         "steps_per_s": self.config.a2c.batch_size / dt,
+                         "wall_s": round(self.wall_s, 3)})
+        return rows
+
+    def _loss_columns(self) -> dict[str, float]:
+        keys = ["policy_loss", "value_loss", "entropy_loss", "entropy", "imag_loss",
+                "imag_rmse", "imag_target_var", "grad_norm", "lr"]
+        return {k: self._last_logs[k] for k in keys if k in self._last_logs}
+
+    def _test_episodes(self, ended: list[dict[str, Any]]) -> None:
+        """Greedy, test-mode episodes on the seeds of the training episodes that just ended
+        (the reference CACC learning curve, algo_spec 4.1); they do not count as steps."""
+        seeds = [row["seed"] for row in ended]
+        env = make(self.config.scenario, num_envs=len(seeds), mode="test", **self.config.env)
+        try:
+            results = run_episodes(self.policy, env, seeds, greedy=True)
+        finally:
+            env.close()
+        for row, res in zip(ended, results):
+            row["test_reward"], row["test_reward_std"] = res.mean_reward, res.std_reward
+
+    # ------------------------------------------------------------------ checkpoints
+    def can_checkpoint(self) -> bool:
+        """Exact resume needs the simulator state (numpy scenarios) or all copies at an
+        episode start (SUMO scenarios, whose episodes all have the same length)."""
+        return hasattr(self.env, "state_dict") or bool(self.first.all())
+
+    def state_dict(self) -> dict[str, Any]:
+        h, c = self.state
+        state = {
+            "policy": self.policy.state_dict(), "optimizer": self.learner.optimizer.state_dict(),
+            "counters": {"env_steps": self.env_steps, "updates": self.updates,
+                         "episodes": self.episodes, "wall_s": self.wall_s},
+            "rollout": {"obs": self.obs, "fp": self.fp, "first": self.first, "h": h, "c": c,
+                        "ep_return": torch.from_numpy(self.ep_return.copy()),
+                        "ep_sq": torch.from_numpy(self.ep_sq.copy()),
+                        "ep_len": torch.from_numpy(self.ep_len.copy())},
+            "generator": self.generator.get_state(),
+            "episode_seeds": torch.from_numpy(self.env.episode_seeds),
+        }
+        if hasattr(self.env, "state_dict"):
+            state["env"] = _to_tensors(self.env.state_dict())
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.learner.optimizer.load_state_dict(state["optimizer"])
+        c = state["counters"]
+        self.env_steps, self.updates, self.episodes = (int(c["env_steps"]), int(c["updates"]),
+                                                       int(c["episodes"]))
+        self.wall_s = float(c["wall_s"])
+        r = state["rollout"]
+        self.obs, self.fp, self.first = r["obs"], r["fp"], r["first"]
+        self.state = (r["h"], r["c"])
+        self.ep_return, self.ep_sq = r["ep_return"].numpy().copy(), r["ep_sq"].numpy().copy()
+        self.ep_len = r["ep_len"].numpy().copy()
+        self.generator.set_state(state["generator"])
+        if "env" in state and hasattr(self.env, "load_state_dict"):
+            self.env.load_state_dict(_to_numpy(state["env"]))
+        else:  # all copies were at an episode start: replay those resets exactly
+            obs = self.env.reset(seed=state["episode_seeds"].tolist())
+            self.obs = torch.from_numpy(obs)
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def default_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
+    """``runs/<scenario>/<algo>/seed<k>/`` (DESIGN.md)."""
+    return Path(root) / config.scenario / config.algo / f"seed{config.seed}"
+
+
+def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = False,
+          progress: bool = True, stop_after_updates: int | None = None) -> Path:
+    """Train (or resume) the run of ``config`` in ``run_dir``; returns the run folder.
+
+    An existing run folder resumes from its newest loadable checkpoint (its config must match;
+    only ``total_steps`` may grow); ``fresh=True`` wipes it first. Checkpoints are written every
+    ``checkpoint_every`` updates (postponed to the next point where resume is exact) and at the
+    end. ``stop_after_updates`` stops early, for tests and smoke runs.
+    """
+    from netmarl.runs import CsvLog, RunDir, ScalarLog
+
+    run = RunDir(run_dir if run_dir is not None else default_run_dir(config)).create()
+    data = config.model_dump(mode="json")
+    with run.lock():
+        if fresh:
+            run.clear()
+        trainer = Trainer(config, progress=progress)
+        try:
+            resumed = _resume(run, trainer, data)
+            run.write_config(data)
+            csv = CsvLog.resume(run.train_csv, TRAIN_FIELDS, keep_until=trainer.episodes)
+            tb = ScalarLog(run.tb_dir, purge_step=trainer.env_steps if resumed else None)
+            try:
+                _loop(trainer, run, csv, tb, stop_after_updates)
+            finally:
+                csv.close()
+                tb.close()
+        finally:
+            trainer.close()
+    return run.path
+
+
+def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
+    if not run.exists:
+        return False
+    run.check_config_matches(data, ignore={"total_steps"})
+    loaded = run.load_latest_valid()
+    if loaded is None:
+        return False
+    for path, reason in loaded.skipped:
+        print(f"netmarl train: skipped unreadable checkpoint {path.name}: {reason}")
+    trainer.load_state_dict(loaded.state)
+    return True
+
+
+def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None) -> None:
+    from tqdm import tqdm
+
+    cfg = trainer.config
+    bar = tqdm(total=cfg.total_steps, initial=min(trainer.env_steps, cfg.total_steps),
+               disable=not trainer.progress, unit="step", dynamic_ncols=True)
+    due, recent, done_updates = False, [], 0
+    try:
+        while not (trainer.env_steps >= cfg.total_steps and trainer.can_checkpoint()):
+            if stop_after is not None and done_updates >= stop_after:
+                break
+            rows = trainer.iteration()
+            done_updates += 1
+            for row in rows:
+                csv.write(row)
+                recent = (recent + [row.get("test_reward", row["train_reward"])])[-20:]
+            tb.scalars(trainer.env_steps, **{f"train/{k}": v for k, v in
+                                             trainer._last_logs.items()},
+                       **({"train/episode_reward": recent[-1]} if rows else {}))
+            bar.update(min(trainer.env_steps, cfg.total_steps) - bar.n)
+            if recent:
+                bar.set_postfix(reward=f"{np.mean(recent):.1f}", episodes=trainer.episodes)
+            due = due or trainer.updates % cfg.checkpoint_every == 0
+            if due and trainer.can_checkpoint():
+                run.save_checkpoint(trainer.state_dict(), trainer.env_steps,
+                                    keep=cfg.keep_checkpoints)
+                due = False
+        if trainer.can_checkpoint():
+            run.save_checkpoint(trainer.state_dict(), trainer.env_steps,
+                                keep=cfg.keep_checkpoints)
+    finally:
+        bar.close()
