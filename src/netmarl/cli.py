@@ -1,4 +1,4 @@
-"""The ``netmarl`` command line: ``scenarios``, ``train``, ``evaluate``.
+"""The ``netmarl`` command line: ``scenarios``, ``algorithms``, ``train``, ``evaluate``.
 
 Bad input ends in one line on stderr and exit status 2; ``--debug`` shows the traceback.
 """
@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from collections.abc import Callable, Sequence
 
 __all__ = ["main"]
@@ -29,7 +30,63 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {"scenarios": _cmd_scenarios}
+def _cmd_algorithms(args: argparse.Namespace) -> int:
+    from netmarl.algos import ALGORITHMS, protocol_class
+
+    for key in ALGORITHMS:
+        doc = (protocol_class(key).__module__ and
+               __import__(protocol_class(key).__module__, fromlist=["_"]).__doc__ or "")
+        print(f"{key:15s} {doc.strip().splitlines()[0] if doc else ''}")
+    return 0
+
+
+def _overrides(pairs: Sequence[str]) -> dict[str, object]:
+    from netmarl.config import parse_value
+
+    out: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {pair!r}: expected KEY=VALUE (e.g. a2c.lr=0.001)")
+        out[key.strip()] = parse_value(value)
+    return out
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from netmarl.train import default_run_dir, resolve_config, train
+
+    overrides = _overrides(args.set)
+    for flag, key in ((args.steps, "total_steps"), (args.seed, "seed"), (args.envs, "num_envs")):
+        if flag is not None:
+            overrides[key] = flag
+    cfg = resolve_config(args.scenario, args.algo, overrides)
+    run_dir = args.run_dir or default_run_dir(cfg, args.root)
+    path = train(cfg, run_dir, fresh=args.fresh, progress=not args.no_progress)
+    print(f"run folder: {path}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from netmarl.evaluate import DEFAULT_SEEDS, evaluate, parse_seeds
+
+    seeds = parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
+    if args.episodes is not None:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        seeds = seeds[: args.episodes] if args.seeds else [2000 + 10 * k
+                                                            for k in range(args.episodes)]
+    summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint)
+    extra = "".join(f", {k} {summary[k]:.2f}" for k in
+                    ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
+    print(f"{summary['scenario']} {summary['algo']}: mean reward per step "
+          f"{summary['mean_reward']:.2f} +- {summary['std_reward']:.2f} over "
+          f"{summary['episodes']} episodes{extra} -> {Path(args.run_dir) / 'eval'}")
+    return 0
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "scenarios": _cmd_scenarios, "algorithms": _cmd_algorithms, "train": _cmd_train,
+    "evaluate": _cmd_evaluate}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,6 +96,28 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("scenarios", help="print the table of scenarios")
+    sub.add_parser("algorithms", help="list the algorithms")
+    tr = sub.add_parser("train", help="train one run (resumes an existing run folder)",
+                        description="Train one (scenario, algorithm, seed) run from its preset. "
+                        "Re-running the same command resumes from the last checkpoint.")
+    tr.add_argument("--scenario", required=True, help="scenario key (see `netmarl scenarios`)")
+    tr.add_argument("--algo", required=True, help="algorithm key (see `netmarl algorithms`)")
+    tr.add_argument("--steps", type=int, help="total control steps (preset: 1,000,000)")
+    tr.add_argument("--seed", type=int, help="run seed (default 0)")
+    tr.add_argument("--envs", type=int, help="env copies B stepped together (default 1)")
+    tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config key, dotted: a2c.lr=0.001, protocol.imag_weight=10, "
+                    "env.n_vehicles=16 (repeatable)")
+    tr.add_argument("--run-dir", help="run folder (default ROOT/<scenario>/<algo>/seed<k>)")
+    tr.add_argument("--root", default="runs", help="runs root for the default folder")
+    tr.add_argument("--fresh", action="store_true", help="wipe the run folder and start over")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ev = sub.add_parser("evaluate", help="evaluate a trained run on held-out seeds")
+    ev.add_argument("run_dir", help="a run folder written by `netmarl train`")
+    ev.add_argument("--episodes", type=int, help="number of episodes (default 50)")
+    ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
+    ev.add_argument("--envs", type=int, help="copies evaluated together")
+    ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
     return parser
 
 

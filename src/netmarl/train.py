@@ -351,7 +351,8 @@ def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None)
 
     cfg = trainer.config
     bar = tqdm(total=cfg.total_steps, initial=min(trainer.env_steps, cfg.total_steps),
-               disable=not trainer.progress, unit="step", dynamic_ncols=True)
+               disable=not trainer.progress, unit="step", dynamic_ncols=True,
+               mininterval=2.0)
     due, recent, done_updates = False, [], 0
     try:
         while not (trainer.env_steps >= cfg.total_steps and trainer.can_checkpoint()):

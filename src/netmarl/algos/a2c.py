@@ -158,7 +158,7 @@ class A2CLearner:
         self.optimizer.step()
         self.policy.protocol.after_update(self.policy)
         logs.update({k: float(v.detach()) for k, v in terms.items()}, grad_norm=float(grad_norm),
-                    loss=float(loss))
+                    loss=float(loss.detach()))
         return logs
 
     def losses(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor

@@ -1,0 +1,208 @@
+"""Frozen-policy evaluation on held-out seeds (algo_spec 4.2) and the paper's metrics.
+
+``evaluate(run_dir)`` loads the run's config and newest checkpoint, plays one test-mode episode
+per seed (default 2000, 2010, ..., 2490: the reference's 50 evaluation seeds), CACC with arg-max
+actions and ATSC with sampled actions (the reference's on-policy test policy), and writes to
+``<run_dir>/eval/``:
+
+* ``episodes.csv``: one row per episode (seed, steps, mean and std of the global reward per step,
+  collision flag);
+* ``summary.json``: mean and std over episodes of the per-step global reward (Table 1's R-bar),
+  and for ATSC the time-averaged queue, speed and intersection delay and the mean trip delay
+  (Table 2);
+* CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step (env_spec
+  4.6); ATSC ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import platform
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import netmarl
+from netmarl.algos import build_policy
+from netmarl.config import build
+from netmarl.envs import make
+from netmarl.rollout import EpisodeResult, run_episodes
+
+__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows"]
+
+DEFAULT_SEEDS = tuple(range(2000, 2500, 10))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"2000:2500:10"`` (start:stop:step, Python range) or ``"1,2,3"`` -> list of seeds."""
+    try:
+        if ":" in text:
+            parts = [int(p) for p in text.split(":")]
+            if len(parts) not in (2, 3):
+                raise ValueError
+            seeds = list(range(*parts))
+        else:
+            seeds = [int(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: expected START:STOP[:STEP] or a comma list") from None
+    if not seeds or min(seeds) < 0:
+        raise ValueError(f"--seeds {text!r} gives no non-negative seeds")
+    return seeds
+
+
+def write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Write dict rows as CSV (columns in first-seen order)."""
+    fields: dict[str, None] = {}
+    for row in rows:
+        fields.update(dict.fromkeys(row))
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, list(fields), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _cacc_frame(env: Any) -> dict[str, np.ndarray]:
+    m = env.metrics()
+    return {"headway": m["headway"], "speed": m["speed"], "accel": m["accel"]}
+
+
+def _cacc_traffic_rows(results: list[EpisodeResult], dt: float) -> list[dict[str, Any]]:
+    rows = []
+    for res in results:
+        s = res.series
+        for t in range(len(s["headway"])):
+            row: dict[str, Any] = {"episode_seed": res.seed, "step": t,
+                                   "time_sec": round(t * dt, 6)}
+            for k in range(s["headway"].shape[1]):
+                row[f"headway_{k + 1}_m"] = float(s["headway"][t, k])
+                row[f"velocity_{k + 1}_mps"] = float(s["speed"][t, k])
+                row[f"accel_{k + 1}_mps2"] = float(s["accel"][t, k])
+            rows.append(row)
+    return rows
+
+
+def traffic_summary(traffic: list[dict[str, Any]], trips: list[dict[str, Any]]
+                    ) -> dict[str, float]:
+    """Table 2 from ATSC records: per-second series averaged over episodes, then over time."""
+    out: dict[str, float] = {}
+    if traffic:
+        by_time: dict[float, list[dict[str, Any]]] = {}
+        for row in traffic:
+            by_time.setdefault(row["time_sec"], []).append(row)
+        for key, name in (("avg_queue", "avg_queue_length"), ("avg_speed_mps", "avg_speed_mps"),
+                          ("avg_wait_sec", "avg_intersection_delay_s")):
+            series = [np.mean([r[key] for r in rows]) for _, rows in sorted(by_time.items())]
+            out[name] = float(np.mean(series))
+    if trips:
+        out["trip_delay_s"] = float(np.mean([t["wait_sec"] for t in trips]))
+        out["trip_duration_s"] = float(np.mean([t["duration_sec"] for t in trips]))
+        out["finished_trips"] = len(trips)
+    return out
+
+
+def _load(run_dir: Path, checkpoint: str | None) -> tuple[Any, Any, int, dict[str, Any]]:
+    from netmarl.runs import RunDir
+    from netmarl.train import TrainConfig
+
+    run = RunDir(run_dir)
+    if not run.config_path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
+    cfg = build(TrainConfig, run.read_config(), where=str(run.config_path))
+    if checkpoint is not None:
+        state = run.load_checkpoint(checkpoint)
+    else:
+        loaded = run.load_latest_valid()
+        if loaded is None:
+            raise FileNotFoundError(f"{run.checkpoint_dir} holds no checkpoint to evaluate")
+        state = loaded.state
+    return run, cfg, int(state["counters"]["env_steps"]), state
+
+
+def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
+             num_envs: int | None = None, checkpoint: str | None = None,
+             record: bool = True) -> dict[str, Any]:
+    """Evaluate the run in ``run_dir`` on ``seeds``; returns (and writes) the summary.
+
+    Args:
+        run_dir: a training run folder.
+        seeds: one episode per seed.
+        num_envs: copies evaluated together (default: all seeds at once for CACC, 1 for ATSC).
+        checkpoint: a checkpoint file (default: the newest that loads).
+        record: write the per-step / per-second traffic series.
+    """
+    run, cfg, trained_steps, state = _load(Path(run_dir), checkpoint)
+    is_cacc = cfg.scenario.startswith("cacc")
+    B = num_envs or (min(len(seeds), 64) if is_cacc else 1)
+    env_opts = dict(cfg.env)
+    if not is_cacc and record:
+        env_opts["record_metrics"] = True
+    env = make(cfg.scenario, num_envs=B, mode="test", **env_opts)
+    policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
+                          options=cfg.protocol, seed=cfg.seed)
+    policy.load_state_dict(state["policy"])
+    policy.eval()
+    generator = torch.Generator().manual_seed(0)  # the reference evaluates with torch seed 0
+    t0 = time.perf_counter()
+    results, traffic, trips = [], [], []
+    try:
+        for i in range(0, len(seeds), B):
+            chunk = list(seeds[i:i + B])
+            chunk += [chunk[-1]] * (B - len(chunk))  # pad the last chunk, drop the extras
+            res = run_episodes(policy, env, chunk, greedy=is_cacc, generator=generator,
+                               record=_cacc_frame if (is_cacc and record) else None)
+            results += res[: len(seeds) - i]
+            if not is_cacc and record:
+                recs = env.pop_records()
+                keep = set(range(min(B, len(seeds) - i)))
+                traffic += [r for r in recs["traffic"] if r["copy"] in keep]
+                trips += [r for r in recs["trips"] if r["copy"] in keep]
+    finally:
+        env.close()
+    return _write(run, cfg, trained_steps, results, traffic, trips, is_cacc and record,
+                  time.perf_counter() - t0)
+
+
+def _write(run: Any, cfg: Any, trained_steps: int, results: list[EpisodeResult],
+           traffic: list[dict[str, Any]], trips: list[dict[str, Any]], cacc_traffic: bool,
+           wall_s: float) -> dict[str, Any]:
+    run.eval_dir.mkdir(parents=True, exist_ok=True)
+    write_rows(run.eval_dir / "episodes.csv", [
+        {"episode_seed": r.seed, "steps": r.steps, "mean_reward": r.mean_reward,
+         "std_reward": r.std_reward, "collided": r.collided} for r in results])
+    if cacc_traffic:
+        dt = make(cfg.scenario, **cfg.env).spec.control_interval
+        write_rows(run.eval_dir / "traffic.csv", _cacc_traffic_rows(results, dt))
+    if traffic:
+        write_rows(run.eval_dir / "traffic.csv", traffic)
+    if trips:
+        write_rows(run.eval_dir / "trip.csv", trips)
+    means = np.array([r.mean_reward for r in results])
+    summary = {
+        "scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
+        "trained_steps": trained_steps, "episodes": len(results),
+        "eval_seeds": [r.seed for r in results],
+        "mean_reward": float(means.mean()), "std_reward": float(means.std()),
+        "collisions": int(sum(r.collided for r in results)),
+        **traffic_summary(traffic, trips),
+        "wall_s": round(wall_s, 2),
+        "versions": _versions(),
+    }
+    (run.eval_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _versions() -> dict[str, str]:
+    out = {"netmarl": netmarl.__version__, "torch": torch.__version__,
+           "numpy": np.__version__, "python": platform.python_version()}
+    try:
+        from importlib.metadata import version
+
+        out["sumo"] = version("eclipse-sumo")
+    except Exception:  # noqa: BLE001 - SUMO is optional for CACC-only use
+        pass
+    return out
