@@ -1,0 +1,379 @@
+"""ATSC Grid and Monaco (issue 4; env_spec sections 1-3, 9, 11)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from netmarl.config import ConfigError
+from netmarl.envs import make, make_parallel_env
+from netmarl.envs.atsc import monaco
+from netmarl.envs.atsc.controllers import FixedTimeController, GreedyController
+from netmarl.envs.atsc.grid import GRID_PHASES, GridGeometry, build_grid_network, grid_flow_table
+from netmarl.envs.atsc.layout import monaco_layout
+from netmarl.envs.atsc.netfile import read_net
+from netmarl.envs.atsc.signals import transition_state
+from netmarl.envs.atsc.workers import WorkerError
+
+MONACO_IDS = sorted(monaco.NODE_PHASE_KEY)
+MONACO_LINKS = [14, 12, 6, 3, 6, 12, 5, 12, 6, 18, 6, 2, 12, 6, 4, 12, 6, 9, 14, 6, 3, 12, 12, 11,
+                12, 12, 22, 9]
+MONACO_N_A = [6, 4, 2, 2, 2, 4, 2, 4, 2, 5, 2, 2, 4, 2, 2, 4, 2, 3, 6, 3, 2, 4, 4, 4, 4, 4, 6, 3]
+MONACO_IA2C_NS = [48, 54, 30, 3, 24, 58, 11, 41, 26, 35, 49, 2, 46, 6, 13, 38, 11, 23, 35, 36, 24,
+                  12, 42, 46, 42, 71, 58, 31]
+GRID_IA2C_NS = [36, 48, 48, 48, 36, 48, 60, 60, 60, 48, 48, 60, 60, 60, 48, 48, 60, 60, 60, 48, 36,
+                48, 48, 48, 36]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("atsc-cache"))
+
+
+def grid(cache, **kw):
+    kw.setdefault("episode_seconds", 300)
+    return make("atsc_grid", cache_dir=cache, **kw)
+
+
+def monaco_env(**kw):
+    kw.setdefault("episode_seconds", 300)
+    return make("atsc_monaco", **kw)
+
+
+def cycle_actions(env, t):
+    """The naive cycle of env_spec 11 for one copy: ``(t // 6) mod n_a``."""
+    return ((t // 6) % np.asarray(env.spec.action_sizes))[None, :]
+
+
+def run(env, steps, policy="cycle", seed=10000):
+    """Roll ``steps`` control steps; returns stacked obs [T, B, N, S] and rewards [T, B, N]."""
+    obs = [env.reset(seed=seed)]
+    rewards = []
+    rng = np.random.default_rng(0)
+    for t in range(steps):
+        if policy == "cycle":
+            a = np.repeat(cycle_actions(env, t), env.num_envs, axis=0)
+        else:
+            a = rng.integers(0, np.asarray(env.spec.action_sizes), (env.num_envs, env.spec.n_agents))
+        o, r, _, _ = env.step(a)
+        obs.append(o)
+        rewards.append(r)
+    return np.stack(obs), np.stack(rewards)
+
+
+# ---------------------------------------------------------------------- pure logic
+@pytest.mark.parametrize("prev, new, expected", [
+    ("GGgrrrGGgrrr", "GGgrrrGGgrrr", "GGgrrrGGgrrr"),  # same phase: no yellow
+    ("GGgrrrGGgrrr", "rrrGrGrrrGrG", "yyyrrryyyrrr"),
+    ("rrrGrGrrrGrG", "rrrGGrrrrGGr", "rrrGryrrrGry"),
+    ("rrrGGrrrrGGr", "rrrGGGrrrrrr", "rrrGGrrrryyr"),
+    ("rrrrrrrrrGGG", "rrrGGGrrrrrr", "rrrrrrrrryyy"),
+    ("rrGrrrrrGrrr", "GGgrrrGGgrrr", "GGgrrrGGgrrr"),  # no green -> red link: no yellow at all
+    ("Gg", "rG", "yG"),
+])
+def test_transition_strings(prev, new, expected):
+    assert transition_state(prev, new) == expected
+    assert transition_state(None, new) == new
+
+
+def test_grid_flow_table_matches_env_spec_2_4():
+    flows = grid_flow_table(GridGeometry(), 1100, 925)
+    by_slot = {}
+    for fid, src, dst, begin, end, rate in flows:
+        by_slot.setdefault(begin // 300, []).append((src, dst, rate))
+    f1 = [by_slot[s][0][2] for s in range(7)]
+    assert f1 == [264, 461, 594, 660, 495, 330, 165]
+    assert [r for _, _, r in by_slot[0]] == [264] * 3 + [440] * 3
+    f3 = [next(r for src, _, r in by_slot[s] if src == "np2_nt2") for s in range(3, 10)]
+    assert f3 == [166, 444, 499, 555, 444, 333, 111]
+    f4 = [next(r for src, _, r in by_slot[s] if src == "np6_nt5") for s in range(3, 10)]
+    assert f4 == [277, 740, 832, 925, 740, 555, 185]
+    ods = {(s, d) for _, s, d, *_ in flows}
+    assert ("np12_nt24", "nt2_np2") in ods and ("np16_nt21", "nt5_np6") in ods
+    assert ("np10_nt25", "nt21_np16") in ods and len(ods) == 12
+    assert abs(sum(r for *_, r in flows) * 300 / 3600 - 3681) < 1
+
+
+def test_monaco_flows_match_env_spec_3_2():
+    flows = monaco.monaco_flow_table(325)
+    assert len(flows) == 88
+    per_slot = [sum(1 for f in flows if f[4] == 300 * s) for s in range(11)]
+    assert per_slot == [2, 4, 8, 10, 12, 16, 12, 10, 8, 4, 2]
+
+
+def test_extended_lanes_duplicate_key_later_wins():
+    assert monaco.EXTENDED_LANES[("9431", "10099#3_1")] == ("10099#1_1", "10099#2_1", "gneE14_0")
+    assert len(monaco.EXTENDED_LANES) == len(monaco.EXTENDED_LANES_RAW) - 1 == 31
+
+
+# ---------------------------------------------------------------------- network layouts
+def test_grid_network_layout(cache):
+    folder = build_grid_network(GridGeometry(), cache, 86400.0)
+    facts = read_net(folder / "exp.net.xml")
+    assert sorted(facts.tl_links, key=lambda s: int(s[2:])) == [f"nt{k}" for k in range(1, 26)]
+    assert all(len(v) == 12 for v in facts.tl_links.values())
+    n, e, s, w = "nt12_nt7", "nt8_nt7", "nt2_nt7", "nt6_nt7"
+    assert facts.tl_links["nt7"] == (f"{n}_0",) * 3 + (f"{e}_0",) * 2 + (f"{e}_1",) + \
+        (f"{s}_0",) * 3 + (f"{w}_0",) * 2 + (f"{w}_1",)
+    assert facts.tl_links["nt1"][6] == "np1_nt1_0" and facts.tl_links["nt1"][11] == "np20_nt1_1"
+    assert facts.lane_length["nt7_nt12_0"] == pytest.approx(179.2, abs=1.0)  # netconvert 1.28
+    assert facts.lane_length["nt7_nt8_0"] == pytest.approx(185.6, abs=1.0)
+    assert (folder / "exp.add.xml").read_text().count("<laneAreaDetector") == 150
+    mtime = (folder / "exp.net.xml").stat().st_mtime
+    assert build_grid_network(GridGeometry(), cache, 86400.0) == folder  # cached, not rebuilt
+    assert (folder / "exp.net.xml").stat().st_mtime == mtime
+
+
+def test_grid_spec_graph_and_sizes(cache):
+    with grid(cache) as env:
+        assert env.spec.agent_ids == tuple(f"nt{k}" for k in range(1, 26))
+        assert env.spec.obs_sizes == (12,) * 25 and env.spec.action_sizes == (5,) * 25
+        assert env.spec.episode_steps == 60 and env.spec.obs_high == 2.0
+        g = env.graph
+        ids = g.agent_ids
+        assert [ids[j] for j in g.listed_neighbors[0]] == ["nt6", "nt2"]
+        assert [ids[j] for j in g.listed_neighbors[6]] == ["nt12", "nt8", "nt2", "nt6"]
+        assert [12 * (1 + len(r)) for r in g.listed_neighbors] == GRID_IA2C_NS
+        assert g.distances.max() == 8 and g.distances[0, 24] == 8
+        assert len(env.layout.phases[0]) == 5 and env.layout.phases[0] == GRID_PHASES
+
+
+def test_monaco_layout_matches_env_spec_3_3():
+    lay = monaco_layout(read_net(monaco.default_net_file()), dedupe=False)
+    assert lay.agent_ids == tuple(MONACO_IDS)
+    assert list(lay.obs_sizes) == MONACO_LINKS
+    assert list(lay.action_sizes) == MONACO_N_A
+    # capacities of env_spec 3.7 (wave weight = 1 / cap)
+    i = MONACO_IDS.index("9431")
+    caps = 1.0 / lay.wave_weight[:, i, :6].max(axis=0)
+    assert caps == pytest.approx([10.005, 10.005, 3.425, 3.425, 16.089, 16.089], abs=1e-3)
+    j = MONACO_IDS.index("9429")
+    assert lay.links[j][9] == "10064#3_1" and 1 / lay.wave_weight[:, j, 9].max() == \
+        pytest.approx(17.355, abs=1e-3)
+
+
+def test_monaco_graph_and_distances():
+    with monaco_env() as env:
+        g = env.graph
+        assert g.agent_ids == tuple(MONACO_IDS)
+        assert [MONACO_LINKS[i] + sum(MONACO_LINKS[j] for j in row)
+                for i, row in enumerate(g.listed_neighbors)] == MONACO_IA2C_NS
+        d = g.distances
+        for node in ("8996", "9433", "9480", "cluster_8751_9630"):
+            row = d[MONACO_IDS.index(node)]
+            assert (row == -1).sum() == 27 and row[MONACO_IDS.index(node)] == 0
+        assert d.max() == 8 and not g.is_symmetric
+        assert env.spec.obs_dim == 22 and env.spec.n_actions == 6 and env.spec.obs_high == np.inf
+
+
+def test_live_sumo_layout_equals_parsed(cache):
+    """getControlledLanes of a running SUMO equals the layout parsed from the net file."""
+    for env in (grid(cache), monaco_env()):
+        with env:
+            env.reset(seed=1)
+            api = env._copies.copies[0].handle.api
+            for node, links in zip(env.layout.agent_ids, env.layout.links):
+                assert tuple(api.trafficlight.getControlledLanes(node)) == links
+            if env.spec.name == "atsc_grid":
+                logic = api.trafficlight.getAllProgramLogics("nt1")[0]
+                assert len(logic.phases) == 6
+
+
+def test_dedupe_lanes_halves_grid_state(cache):
+    with grid(cache, dedupe_lanes=True) as env:
+        assert env.spec.obs_sizes == (6,) * 25
+        _, rew = run(env, 30)
+    with grid(cache) as env:
+        obs_full, rew_full = run(env, 30)
+    assert rew.sum() > rew_full.sum()  # repeated lanes weigh the faithful reward up
+    assert obs_full[:, 0, 0, 0].tolist() == obs_full[:, 0, 0, 1].tolist()  # N0 repeated
+
+
+# ---------------------------------------------------------------------- episodes
+def test_first_obs_zero_and_short_episode(cache):
+    with grid(cache, episode_seconds=100, autoreset=False) as env:
+        obs = env.reset(seed=5)
+        assert obs.shape == (1, 25, 12) and obs.dtype == np.float32 and not obs.any()
+        for t in range(20):
+            obs, rew, done, info = env.step(cycle_actions(env, t))
+            assert rew.dtype == np.float32 and (rew <= 0).all()
+            assert (obs >= 0).all() and (obs <= 2).all()
+        assert done.all() and info["step"][0] == 20 and obs.any()
+        assert env.metrics()["sim_time"][0] == 100.0
+        with pytest.raises(Exception, match="done"):
+            env.step(cycle_actions(env, 0))
+
+
+@pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
+def test_libsumo_and_traci_identical(cache, scenario):
+    kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}
+    results = []
+    for backend in ("libsumo", "traci"):
+        with make(scenario, backend=backend, episode_seconds=300, **kw) as env:
+            results.append(run(env, 60, policy="random", seed=77))
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+    assert results[0][1].sum() < 0
+
+
+def test_workers_equal_single_runs_and_autoreset(cache):
+    with grid(cache, num_envs=2, episode_seconds=100) as env:
+        assert env._copies.__class__.__name__ == "WorkerPool"
+        obs2, rew2 = run(env, 20, seed=40)
+        # autoreset: the 20th step ended both episodes; copies continue with seeds s + B
+        assert env.episode_seeds.tolist() == [42, 43] and not obs2[-1].any()
+    for b, seed in enumerate((40, 41)):
+        with grid(cache, episode_seconds=100) as env:
+            obs1, rew1 = run(env, 20, seed=seed)
+        np.testing.assert_array_equal(rew1[:, 0], rew2[:, b])
+        np.testing.assert_array_equal(obs1[:-1, 0], obs2[:-1, b])
+
+
+def test_records_in_test_mode(cache):
+    with grid(cache, mode="test", record_metrics=True, episode_seconds=300,
+              autoreset=False) as env:
+        run(env, 60)
+        rec = env.pop_records()
+        assert env.pop_records() == {"traffic": [], "trips": []}
+    traffic, trips = rec["traffic"], rec["trips"]
+    assert [r["time_sec"] for r in traffic] == list(range(1, 301))
+    assert {r["copy"] for r in traffic} == {0} and {r["episode_seed"] for r in traffic} == {10000}
+    last = traffic[-1]
+    assert 50 < last["number_total_car"] < 400 and 0 <= last["avg_speed_mps"] < 20
+    assert 0 < np.mean([r["avg_queue"] for r in traffic]) < 10
+    assert 150 < sum(r["number_departed_car"] for r in traffic) <= 177  # 2112 veh/h
+    assert len(trips) == sum(r["number_arrived_car"] for r in traffic) > 0
+    assert set(trips[0]) == {"copy", "episode_seed", "id", "depart_sec", "arrival_sec",
+                             "duration_sec", "wait_step", "wait_sec"}
+    assert all(t["arrival_sec"] - t["depart_sec"] == pytest.approx(t["duration_sec"])
+               for t in trips)
+    with pytest.raises(ValueError, match="mode='test'"):
+        grid(cache, record_metrics=True)
+
+
+def test_monaco_fixed_time_metrics_and_determinism():
+    runs = []
+    for _ in range(2):
+        with monaco_env(mode="test", record_metrics=True, autoreset=False) as env:
+            ctrl = FixedTimeController(env)
+            obs = env.reset(seed=3)
+            for _ in range(60):
+                a = ctrl.act(obs)
+                assert (a < np.asarray(env.spec.action_sizes)).all()
+                obs, _, _, _ = env.step(a)
+            runs.append(env.pop_records())
+    assert runs[0] == runs[1]
+    traffic = runs[0]["traffic"]
+    assert len(traffic) == 300 and traffic[-1]["number_total_car"] > 10
+    assert 0 <= np.mean([r["avg_wait_sec"] for r in traffic]) < 300
+
+
+# ---------------------------------------------------------------------- controllers
+def test_controllers_valid_and_greedy_beats_random(cache):
+    with grid(cache, episode_seconds=500) as env:
+        greedy, fixed = GreedyController(env), FixedTimeController(env, green_steps=[2, 1, 3, 1, 1])
+        totals = {}
+        for name in ("greedy", "random"):
+            obs = env.reset(seed=9)
+            rng, total = np.random.default_rng(1), 0.0
+            for _ in range(100):
+                a = greedy.act(obs) if name == "greedy" else rng.integers(0, 5, (1, 25))
+                assert a.shape == (1, 25) and a.dtype == np.int64
+                obs, rew, _, _ = env.step(a)
+                total += rew.sum()
+            totals[name] = total
+        assert totals["greedy"] > totals["random"]
+        assert fixed.act(obs).shape == (1, 25)
+    # fixed-time phase sequence with per-phase durations [2, 1, 3, 1, 1]
+    seq = [(t % 8 >= fixed.ends[0]).sum() for t in range(8)]
+    assert seq == [0, 0, 1, 2, 2, 2, 3, 4]
+
+
+def test_greedy_picks_max_wave_phase_monaco():
+    with monaco_env() as env:
+        greedy = GreedyController(env)
+        obs = np.zeros((2, 28, 22), dtype=np.float32)
+        i = MONACO_IDS.index("9433")  # phases Gg, rG
+        obs[1, i, 1] = 1.0  # only link 1 is loaded: green in both phases -> tie -> phase 0
+        obs[0, i, 0] = 1.0  # link 0 green only in phase 0
+        a = greedy.act(obs)
+        assert a[0, i] == 0 and a[1, i] == 0 and (a < np.asarray(env.spec.action_sizes)).all()
+        obs[1, i, 0] = 0.0
+        j = MONACO_IDS.index("9713")  # 3.0: link 2 green in phases 1 and ... pick phase 2 load
+        obs[1, j, 3:6] = 1.0  # links 3-5 green only in phase 2 (rrrGGGGrr)
+        assert greedy.act(obs)[1, j] == 2
+
+
+# ---------------------------------------------------------------------- errors and API
+def test_bad_input_is_one_line(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not found"):
+        make("atsc_monaco", net_file=str(tmp_path / "missing.net.xml"))
+    bad = tmp_path / "bad.net.xml"
+    bad.write_text("<net><edge")
+    with pytest.raises(ValueError, match="not a valid SUMO network"):
+        make("atsc_monaco", net_file=str(bad))
+    with pytest.raises(ConfigError, match="unknown key 'episode_len'"):
+        make("atsc_grid", episode_len=10)
+    with pytest.raises(ConfigError, match="gui"):
+        make("atsc_grid", gui=True)
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_killed_worker_gives_clear_error_and_no_leftovers(cache):
+    env = grid(cache, num_envs=2, worker_timeout=30)
+    env.reset(seed=21)
+    env.step(np.zeros((2, 25), dtype=int))
+    pids = env._copies.pids
+    os.kill(pids[1], signal.SIGKILL)
+    with pytest.raises(WorkerError, match=r"worker 1 \(episode seed 22\).*died"):
+        env.step(np.zeros((2, 25), dtype=int))
+    env.close()
+    time.sleep(0.2)
+    assert not any(_alive(p) for p in pids)
+
+
+def test_grid_size_parameter(cache):
+    with grid(cache, n_rows=3, n_cols=4, episode_seconds=100) as env:
+        assert env.spec.n_agents == 12 and env.graph.distances.max() == 5
+        _, rew = run(env, 20)
+        assert rew.sum() <= 0
+
+
+@pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
+def test_pettingzoo_api(cache, scenario):
+    from pettingzoo.test import parallel_api_test
+
+    kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}
+    env = make_parallel_env(scenario, episode_seconds=100, **kw)
+    try:
+        parallel_api_test(env, num_cycles=30)
+    finally:
+        env.close()
+
+
+# ---------------------------------------------------------------------- sanity (env_spec 11)
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario, expected", [("atsc_grid", -704.16), ("atsc_monaco", -514.80)])
+def test_full_episode_sanity_env_spec_11(cache, scenario, expected):
+    """Naive 30 s cycle, seed 10000, 720 steps. env_spec 11 measured these with SUMO 1.28 and the
+    reference code; other SUMO versions change the traffic, so the band is loose (15 %)."""
+    kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}
+    with make(scenario, mode="test", episode_seconds=3600, autoreset=False, **kw) as env:
+        _, rew = run(env, 720)
+    mean = rew.sum(axis=(1, 2)).mean()
+    assert abs(mean - expected) < 0.15 * abs(expected)
