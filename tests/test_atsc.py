@@ -13,7 +13,8 @@ from netmarl.config import ConfigError
 from netmarl.envs import make, make_parallel_env
 from netmarl.envs.atsc import monaco
 from netmarl.envs.atsc.controllers import FixedTimeController, GreedyController
-from netmarl.envs.atsc.grid import GRID_PHASES, GridGeometry, build_grid_network, grid_flow_table
+from netmarl.envs.atsc.grid import (GRID_PHASES, GridGeometry, build_grid_network,
+                                    grid_flow_table, sumo_version)
 from netmarl.envs.atsc.layout import monaco_layout
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.signals import transition_state
@@ -367,13 +368,57 @@ def test_pettingzoo_api(cache, scenario):
 
 
 # ---------------------------------------------------------------------- sanity (env_spec 11)
+SANITY = {  # env_spec 11, seed 10000, reference code on SUMO 1.28.0
+    "atsc_grid": dict(reward=-704.16, avg_queue=4.33, avg_speed=1.81, avg_wait=48.8,
+                      departed=3001, arrived=2162, trip_wait=444),
+    "atsc_monaco": dict(reward=-514.80, avg_queue=2.63, avg_speed=1.38, avg_wait=110,
+                        departed=1617, arrived=781, trip_wait=453),
+}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario, expected", [("atsc_grid", -704.16), ("atsc_monaco", -514.80)])
-def test_full_episode_sanity_env_spec_11(cache, scenario, expected):
-    """Naive 30 s cycle, seed 10000, 720 steps. env_spec 11 measured these with SUMO 1.28 and the
-    reference code; other SUMO versions change the traffic, so the band is loose (15 %)."""
+@pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
+def test_full_episode_sanity_env_spec_11(cache, scenario):
+    """Naive 30 s cycle, seed 10000, 720 recorded steps, against env_spec 11's numbers.
+
+    With SUMO 1.28 (the version the spec measured) the numbers agree to their printed digits;
+    other SUMO versions change the traffic, so there only a loose 15 % band is asserted.
+    """
     kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}
-    with make(scenario, mode="test", episode_seconds=3600, autoreset=False, **kw) as env:
+    with make(scenario, mode="test", record_metrics=True, episode_seconds=3600,
+              autoreset=False, **kw) as env:
         _, rew = run(env, 720)
-    mean = rew.sum(axis=(1, 2)).mean()
-    assert abs(mean - expected) < 0.15 * abs(expected)
+        rec = env.pop_records()
+    traffic, trips = rec["traffic"], rec["trips"]
+    got = dict(reward=rew.sum(axis=(1, 2)).mean(),
+               avg_queue=np.mean([r["avg_queue"] for r in traffic]),
+               avg_speed=np.mean([r["avg_speed_mps"] for r in traffic]),
+               avg_wait=np.mean([r["avg_wait_sec"] for r in traffic]),
+               departed=sum(r["number_departed_car"] for r in traffic),
+               arrived=sum(r["number_arrived_car"] for r in traffic),
+               trip_wait=np.mean([t["wait_sec"] for t in trips]))
+    exact = sumo_version().startswith("1.28.")
+    for key, want in SANITY[scenario].items():
+        tol = (0.006 * abs(want) + 0.01) if exact else 0.15 * abs(want)
+        assert abs(got[key] - want) <= tol, (key, got[key], want)
+    assert len(trips) == got["arrived"]
+
+
+def test_wave_wait_state(cache):
+    with grid(cache, state="wave_wait", episode_seconds=200) as env:
+        assert env.spec.obs_sizes == (24,) * 25 and env.spec.obs_high == np.inf
+        obs, rew = run(env, 40)
+        greedy = GreedyController(env)
+        assert greedy.act(obs[-1]).shape == (1, 25)
+    with grid(cache, episode_seconds=200) as env:
+        obs_w, rew_w = run(env, 40)
+    np.testing.assert_array_equal(obs[:, :, :, :12], obs_w)  # wave part unchanged
+    np.testing.assert_array_equal(rew, rew_w)
+    wait = obs[:, 0, :, 12:]
+    assert wait.max() > 0 and (wait >= 0).all()
+    # N0 is repeated three times in the link layout, so its wait is too
+    assert (wait[:, :, 0] == wait[:, :, 1]).all()
+    with monaco_env(state="wave_wait", episode_seconds=200) as env:
+        obs_m, _ = run(env, 40)
+        n = env.layout.obs_sizes[3]  # 8996: 3 links
+        assert env.spec.obs_sizes[3] == 2 * n and not obs_m[:, 0, 3, 2 * n:].any()

@@ -27,6 +27,10 @@ class ATSCConfig(StrictModel):
         yellow_time: seconds of the transition string at the start of each step.
         episode_seconds: simulated seconds per episode (3600 = 720 steps); shorten for tests.
         norm_wave / clip_wave: wave = count / norm_wave, clipped to [0, clip_wave] (None: no clip).
+        state: ``"wave"`` (every final reference config) or ``"wave_wait"``: the own wave vector
+            followed by the own wait vector (env_spec 1.4), doubling the state size.
+        norm_wait / clip_wait: wait = seconds / norm_wait, clipped to [0, clip_wait] (None: no
+            clip); the reference configs leave them unused.
         peak_flow1 / peak_flow2: grid demand peaks (veh/h) of env_spec 2.4.
         flow_rate: Monaco veh/h per active flow (env_spec 3.2).
         speed_dev: grid vType ``speedDev``; None keeps SUMO's default (0.1 since SUMO 1.0),
@@ -59,6 +63,9 @@ class ATSCConfig(StrictModel):
     episode_seconds: int = Field(3600, ge=1)
     norm_wave: float = Field(5.0, gt=0)
     clip_wave: float | None = Field(2.0, gt=0)
+    state: Literal["wave", "wave_wait"] = "wave"
+    norm_wait: float = Field(1.0, gt=0)
+    clip_wait: float | None = Field(None, gt=0)
     peak_flow1: float = Field(1100.0, ge=0)
     peak_flow2: float = Field(925.0, ge=0)
     flow_rate: float = Field(325.0, ge=0)

@@ -75,11 +75,14 @@ class ATSCEnv(BatchedEnv):
         self.config, self.num_envs, self.mode, self.autoreset = cfg, num_envs, mode, autoreset
         self.layout, files, routes, self.graph = scenario_parts(cfg)
         lay = self.layout
+        factor = 2 if cfg.state == "wave_wait" else 1
+        highs = [cfg.clip_wave] + ([cfg.clip_wait] if factor == 2 else [])
+        high = np.inf if any(h is None for h in highs) else float(max(highs))
         self.spec = EnvSpec(
-            name=f"atsc_{cfg.scenario}", agent_ids=lay.agent_ids, obs_sizes=lay.obs_sizes,
+            name=f"atsc_{cfg.scenario}", agent_ids=lay.agent_ids,
+            obs_sizes=tuple(factor * n for n in lay.obs_sizes),
             action_sizes=lay.action_sizes, control_interval=float(cfg.delta_time),
-            episode_steps=cfg.episode_steps, simulator="sumo", obs_low=0.0,
-            obs_high=float(cfg.clip_wave) if cfg.clip_wave is not None else np.inf,
+            episode_steps=cfg.episode_steps, simulator="sumo", obs_low=0.0, obs_high=high,
             extras={"phases": lay.phases, "links": lay.links, "backend": cfg.backend})
         record = cfg.record_metrics and mode == "test"
         kwargs = [dict(cfg=cfg, layout=lay, files=files, routes_xml=routes, copy_index=b,
@@ -192,8 +195,11 @@ class ATSCEnv(BatchedEnv):
                 for k in ("traffic", "trips")}
 
     def green_mask(self) -> np.ndarray:
-        """``[N, A_max, S_max]`` float64: 1 where a state entry has a green link in a phase."""
-        return self.layout.green_mask()
+        """``[N, A_max, S_max]`` float64: 1 where a wave entry has a green link in a phase
+        (wait entries, if any, are 0)."""
+        mask = self.layout.green_mask()
+        pad = self.spec.obs_dim - mask.shape[2]
+        return np.pad(mask, ((0, 0), (0, 0), (0, pad))) if pad else mask
 
     def close(self) -> None:
         """Stop every simulation and worker (safe to call twice)."""

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["GRID_PHASES", "GRID_STATIC_PROGRAM", "GridGeometry", "build_grid_network",
-           "grid_routes_xml", "grid_flow_table", "BUILDER_VERSION"]
+           "grid_routes_xml", "grid_flow_table", "BUILDER_VERSION", "sumo_version"]
 
 #: Action -> green string over the 12 links of every node (env_spec 2.3).
 GRID_PHASES = ("GGgrrrGGgrrr", "rrrGrGrrrGrG", "rrrGGrrrrGGr", "rrrGGGrrrrrr", "rrrrrrrrrGGG")
@@ -199,16 +199,22 @@ def _netconvert_binary() -> str:
     return str(path)
 
 
-def _sumo_version() -> str:
-    import sumo
+def sumo_version() -> str:
+    """Version of the installed eclipse-sumo wheel (``sumo.__version__`` reads 0.0.0)."""
+    from importlib.metadata import PackageNotFoundError, version
 
-    return str(getattr(sumo, "__version__", "")) or Path(sumo.SUMO_HOME).parent.name
+    try:
+        return version("eclipse-sumo")
+    except PackageNotFoundError:
+        import sumo
+
+        return str(sumo.SUMO_HOME)
 
 
 def _cache_key(g: GridGeometry, period: float) -> str:
     payload = json.dumps({"geometry": [g.n_rows, g.n_cols, g.spacing, g.boundary],
                           "period": period, "builder": BUILDER_VERSION,
-                          "sumo": _sumo_version()}, sort_keys=True)
+                          "sumo": sumo_version()}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 

@@ -41,6 +41,8 @@ class Layout:
         wave_ids: distinct ids queried for the wave, ``[K_w]``.
         wave_weight: ``[K_w, N, S_max]`` float64.
         reward_domain / reward_ids / reward_weight ``[K_r, N]`` / reward_cap: the queue reward.
+        entry_source: ``[N, S_max]`` int64, the reward source (detector / first lane) of every
+            entry, ``-1`` on padding; the optional wait state reads its lead vehicle.
         queue_ids: distinct lanes of the ``avg_queue`` metric, ``[K_q]``.
         queue_weight: ``[K_q, E]`` float64 with ``E`` = total number of entries.
     """
@@ -56,6 +58,7 @@ class Layout:
     reward_ids: tuple[str, ...]
     reward_weight: np.ndarray
     reward_cap: float
+    entry_source: np.ndarray
     queue_ids: tuple[str, ...]
     queue_weight: np.ndarray
 
@@ -115,6 +118,7 @@ def _assemble(agent_ids, phases, links, dedupe, wave_lanes, wave_scale, wave_dom
     w_idx, r_idx, q_idx = _Index(), _Index(), _Index()
     w_rows, r_rows, q_rows = [], [], []  # (source index, ..., value) triples
     e_total = 0
+    source = np.full((N, S), -1, dtype=np.int64)
     for n, node_entries in enumerate(entries):
         for s, group in enumerate(node_entries):
             lane = links[n][group[0]]
@@ -124,6 +128,7 @@ def _assemble(agent_ids, phases, links, dedupe, wave_lanes, wave_scale, wave_dom
                                1.0 / wave_scale(n, lane)))
                 q_rows.append((q_idx(extra), e_total))
             r_rows.append((r_idx(lane), n))
+            source[n, s] = r_idx(lane)
             e_total += 1
     wave = np.zeros((len(w_idx.ids), N, S))
     for k, n, s, v in w_rows:
@@ -136,7 +141,7 @@ def _assemble(agent_ids, phases, links, dedupe, wave_lanes, wave_scale, wave_dom
         queue[k, e] += 1.0
     return Layout(tuple(agent_ids), tuple(map(tuple, phases)), tuple(map(tuple, links)), entries,
                   wave_domain, w_idx.tuple(), wave, reward_domain, r_idx.tuple(), reward,
-                  reward_cap, q_idx.tuple(), queue)
+                  reward_cap, source, q_idx.tuple(), queue)
 
 
 def grid_layout(facts: NetFacts, geometry: GridGeometry, dedupe: bool) -> Layout:

@@ -31,6 +31,8 @@ __all__ = ["SumoCopy", "CopyFiles", "sumo_binary"]
 
 # TraCI variable ids (identical in libsumo and traci.constants).
 VEH_NUMBER = 0x10
+VEH_IDS = 0x12
+LANE_POSITION = 0x56
 HALTING = 0x14
 SPEED = 0x40
 WAITING_TIME = 0x7A
@@ -78,6 +80,17 @@ def _start_traci(cmd: list[str], err_file: str, tries: int = 3) -> Any:
             proc.kill()
             proc.wait()
     raise RuntimeError(f"could not start SUMO over TraCI: {Path(err_file).read_text()[-300:]}")
+
+
+def _wave_wait_index(sizes: tuple[int, ...]) -> np.ndarray:
+    """``[N, 2 S_max]`` gather index into ``[wave | wait | 0]`` rows of width ``2 S_max + 1``
+    that packs each agent's ``n_i`` wave then ``n_i`` wait entries, zero-padded."""
+    S = max(sizes)
+    index = np.full((len(sizes), 2 * S), 2 * S, dtype=np.int64)
+    for n, size in enumerate(sizes):
+        index[n, :size] = np.arange(size)
+        index[n, size:2 * size] = S + np.arange(size)
+    return index
 
 
 class _Handle:
@@ -156,6 +169,13 @@ class SumoCopy:
         self.time, self.seed, self.episode_open = 0, 0, False
         self.last_obs, self.last_halting = self.zero_obs, np.zeros(len(layout.reward_ids))
         self.traffic: list[dict[str, Any]] = []
+        self.wait = cfg.state == "wave_wait"
+        self.vehicle_vars = sorted(({SPEED, WAITING_TIME} if record else set())
+                                   | ({LANE_POSITION, WAITING_TIME} if self.wait else set()))
+        self.tracked: set[str] = set()
+        self.obs_index = _wave_wait_index(layout.obs_sizes) if self.wait else None
+        if self.wait:
+            self.zero_obs = np.zeros((N, 2 * S), dtype=np.float32)
         self.trips: list[dict[str, Any]] = []
 
     # ------------------------------------------------------------------ episodes
@@ -180,7 +200,8 @@ class SumoCopy:
         for i in lay.wave_ids:
             wanted[lay.wave_domain].setdefault(i, set()).add(VEH_NUMBER)
         for i in lay.reward_ids:
-            wanted[lay.reward_domain].setdefault(i, set()).add(HALTING)
+            wanted[lay.reward_domain].setdefault(i, set()).update(
+                (HALTING, VEH_IDS) if self.wait else (HALTING,))
         if self.record:
             for i in lay.queue_ids:
                 wanted["lane"].setdefault(i, set()).add(HALTING)
@@ -200,6 +221,7 @@ class SumoCopy:
         self.handle.open(self._args(seed))
         self._subscribe()
         self.seed, self.time, self.episode_open = int(seed), 0, True
+        self.tracked = set()
         self.prev[:] = 0  # the reference assumes action 0 before the first step (env_spec 9.10)
         self.shown = [None] * self.layout.n_agents
         self.last_obs = self.zero_obs
@@ -266,8 +288,40 @@ class SumoCopy:
         halting = np.array([rew_res[i][HALTING] for i in lay.reward_ids], dtype=np.float64)
         self.last_halting = halting
         reward = -(np.minimum(halting, lay.reward_cap) @ lay.reward_weight)  # [N]
+        if self.wait:
+            obs = self._with_wait(obs, rew_res)
         self.last_obs = obs.astype(np.float32)
         return self.last_obs, reward.astype(np.float32)
+
+    def _track(self, vehicles: Any) -> None:
+        """Subscribe vehicles not seen yet to the per-vehicle variables in use."""
+        api = self.handle.api
+        for vid in vehicles:
+            if vid not in self.tracked:
+                api.vehicle.subscribe(vid, self.vehicle_vars)
+                self.tracked.add(vid)
+
+    def _with_wait(self, wave: np.ndarray, res: dict) -> np.ndarray:
+        """``[N, 2 S_max]``: own wave entries, then own wait entries, per agent (env_spec 1.4).
+
+        Wait of an entry: waiting time of the vehicle with the largest lane position on its
+        detector (grid) or lane (Monaco); position 0 never wins (the reference's strict ``>``).
+        """
+        lay, cfg = self.layout, self.cfg
+        on = [res[i][VEH_IDS] for i in lay.reward_ids]
+        self._track(v for ids in on for v in ids)
+        veh = self.handle.api.vehicle.getAllSubscriptionResults()
+        lead = np.zeros(len(lay.reward_ids) + 1)  # last slot: padding entries read 0
+        for k, ids in enumerate(on):
+            best_pos = 0.0
+            for v in ids:
+                if veh[v][LANE_POSITION] > best_pos:
+                    best_pos, lead[k] = veh[v][LANE_POSITION], veh[v][WAITING_TIME]
+        wait = lead[lay.entry_source] / cfg.norm_wait  # [N, S_max]; -1 picks the 0 slot
+        if cfg.clip_wait is not None:
+            wait = np.clip(wait, 0.0, cfg.clip_wait)
+        both = np.concatenate([wave, wait, np.zeros((len(wave), 1))], axis=1)  # [N, 2S+1]
+        return np.take_along_axis(both, self.obs_index, axis=1)
 
     # ------------------------------------------------------------------ recording
     def _record_second(self) -> None:
@@ -275,8 +329,7 @@ class SumoCopy:
         api = self.handle.api
         sim = api.simulation.getSubscriptionResults()
         departed = sim[DEPARTED_IDS]
-        for vid in departed:
-            api.vehicle.subscribe(vid, [SPEED, WAITING_TIME])
+        self._track(departed)
         ids = api.vehicle.getIDList()
         res = api.vehicle.getAllSubscriptionResults()
         speed = np.array([res[v][SPEED] for v in ids], dtype=np.float64)
