@@ -422,3 +422,24 @@ def test_wave_wait_state(cache):
         obs_m, _ = run(env, 40)
         n = env.layout.obs_sizes[3]  # 8996: 3 links
         assert env.spec.obs_sizes[3] == 2 * n and not obs_m[:, 0, 3, 2 * n:].any()
+
+
+@pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
+@pytest.mark.parametrize("algo", ["neurcomm", "imagcomm"])
+def test_training_update(cache, scenario, algo):
+    """One NeurComm / ImagComm update on each scenario (Monaco: padded heterogeneous agents)."""
+    from netmarl.train import Trainer, resolve_config
+
+    env_kw = {"env.episode_seconds": 100}
+    if scenario == "atsc_grid":
+        env_kw["env.cache_dir"] = cache
+    cfg = resolve_config(scenario, algo, {**env_kw, "a2c.batch_size": 20, "total_steps": 20})
+    trainer = Trainer(cfg)
+    try:
+        before = [p.detach().clone() for p in trainer.policy.parameters()]
+        rows = trainer.iteration()
+        assert len(rows) == 1 and rows[0]["episode_steps"] == 20
+        assert np.isfinite(rows[0]["train_reward"]) and rows[0]["train_reward"] <= 0
+        assert any(not (a == b.detach()).all() for a, b in zip(before, trainer.policy.parameters()))
+    finally:
+        trainer.close()

@@ -1,0 +1,122 @@
+"""Environment-only throughput of ATSC Grid and ATSC Monaco (issue 4, "Performance").
+
+For each scenario it measures, in the same run:
+
+* the floor: the ``sumo`` binary alone running the same network and demand under its static
+  signal programs (grid detectors writing to SUMO's null device), as control steps per second
+  (simulated seconds / delta_time / wall seconds);
+* for the grid, the same with the reference's detector output (one XML interval per detector per
+  second to a real file) and the size of that file;
+* the environment with uniformly random actions: B = 1 and 2, libsumo and TraCI. ``steps/s`` counts
+  batched ``env.step`` calls; ``copy-steps/s`` = B x steps/s.
+
+Usage::
+
+    python benchmarks/bench_atsc_env.py            # full 3600 s episodes
+    python benchmarks/bench_atsc_env.py --short    # 900 s episodes (quick check)
+
+Prints a table and writes ``benchmarks/results/atsc_env.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from netmarl.envs import make
+from netmarl.envs.atsc.config import SCENARIO_DEFAULTS, ATSCConfig
+from netmarl.envs.atsc.env import scenario_parts
+from netmarl.envs.atsc.grid import sumo_version
+from netmarl.envs.atsc.sim import sumo_binary
+
+RESULTS = Path(__file__).parent / "results" / "atsc_env.json"
+
+
+def sumo_alone(scenario: str, seconds: int, detector_file: bool = False) -> dict:
+    """Run the ``sumo`` binary alone under static programs; returns wall time and steps/s."""
+    cfg = ATSCConfig(scenario=scenario, **SCENARIO_DEFAULTS[scenario])
+    _, files, routes, _ = scenario_parts(cfg)
+    with tempfile.TemporaryDirectory() as tmp:
+        rou = Path(tmp) / "routes.rou.xml"
+        rou.write_text(routes)
+        cmd = [sumo_binary(), "-n", files.net_file, "-r", str(rou), "--begin", "0", "--end",
+               str(seconds), "--seed", "10000", "--time-to-teleport", "600", "--no-step-log",
+               "true", "--no-warnings", "true", "--duration-log.disable", "true"]
+        out_file = Path(tmp) / "ild.out"
+        if files.additional_file:
+            add = files.additional_file
+            if detector_file:  # the reference: period 1 s, written to a real file
+                text = Path(add).read_text().replace('period="86400"', 'period="1"')
+                add = str(Path(tmp) / "det.add.xml")
+                Path(add).write_text(text.replace('file="NUL"', f'file="{out_file}"'))
+            cmd += ["-a", add]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        size = out_file.stat().st_size if out_file.exists() else 0
+    steps = seconds / cfg.delta_time
+    return {"wall_s": wall, "control_steps_per_s": steps / wall, "detector_bytes": size}
+
+
+def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
+    """Random actions over one episode; steps/s of the batched step loop (reset excluded)."""
+    env = make(scenario, num_envs=num_envs, backend=backend, episode_seconds=seconds,
+               autoreset=False)
+    try:
+        sizes = np.asarray(env.spec.action_sizes)
+        rng = np.random.default_rng(0)
+        env.reset(seed=10000)
+        t0 = time.perf_counter()
+        for _ in range(env.spec.episode_steps):
+            env.step(rng.integers(0, sizes, (num_envs, env.spec.n_agents)))
+        wall = time.perf_counter() - t0
+    finally:
+        env.close()
+    sps = env.spec.episode_steps / wall
+    return {"wall_s": wall, "steps_per_s": sps, "copy_steps_per_s": sps * num_envs}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--short", action="store_true", help="900 s episodes instead of 3600 s")
+    args = parser.parse_args()
+    seconds = 900 if args.short else 3600
+    rows, floors = [], {}
+    for scenario in ("atsc_grid", "atsc_monaco"):
+        key = scenario.removeprefix("atsc_")
+        floors[scenario] = sumo_alone(key, seconds)
+        if key == "grid":
+            floors["atsc_grid_detector_files"] = sumo_alone(key, seconds, detector_file=True)
+        for backend in ("libsumo", "traci"):
+            for num_envs in (1, 2):
+                r = env_run(scenario, seconds, num_envs, backend)
+                r.update(scenario=scenario, backend=backend, num_envs=num_envs,
+                         vs_floor=floors[scenario]["control_steps_per_s"] / r["steps_per_s"])
+                rows.append(r)
+    print(f"episode {seconds} s, SUMO {sumo_version()}, {os.cpu_count()} CPUs")
+    for name, f in floors.items():
+        extra = f", detector XML {f['detector_bytes'] / 1e6:.0f} MB" if f["detector_bytes"] else ""
+        print(f"SUMO alone {name:26s} {f['wall_s']:6.2f} s  {f['control_steps_per_s']:7.1f} "
+              f"steps/s{extra}")
+    print(f"{'scenario':12s} {'backend':8s} {'B':>2s} {'steps/s':>8s} {'copy-steps/s':>13s} "
+          f"{'floor/env':>9s}")
+    for r in rows:
+        print(f"{r['scenario']:12s} {r['backend']:8s} {r['num_envs']:2d} {r['steps_per_s']:8.1f} "
+              f"{r['copy_steps_per_s']:13.1f} {r['vs_floor']:9.2f}")
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps({
+        "episode_seconds": seconds, "sumo_version": sumo_version(), "cpus": os.cpu_count(),
+        "machine": platform.platform(), "sumo_alone": floors, "env": rows}, indent=2))
+    print(f"wrote {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()
