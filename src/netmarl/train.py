@@ -21,6 +21,7 @@ from pydantic import Field, model_validator
 
 from netmarl.algos import algorithm_names, build_policy
 from netmarl.algos.a2c import A2CConfig, A2CLearner, RolloutBuffer
+from netmarl.algos.policy import Evaluated
 from netmarl.config import ConfigError, StrictModel, build
 from netmarl.envs import make, scenario_names
 from netmarl.rollout import run_episodes, uniform_fingerprints
@@ -50,6 +51,9 @@ class TrainConfig(StrictModel):
     keep_checkpoints: int = Field(3, ge=1)
     torch_threads: int = Field(1, ge=1, description="torch intra-op threads")
     episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
+    reuse_rollout_graph: bool | None = Field(
+        None, description="train on the rollout's own autograd graph instead of recomputing the "
+        "batch (same gradients); None: only when num_envs >= 4, where it is faster")
 
     @model_validator(mode="after")
     def _check(self) -> TrainConfig:
@@ -60,6 +64,12 @@ class TrainConfig(StrictModel):
             raise ValueError(f"unknown algorithm {self.algo!r}; valid: "
                              f"{', '.join(algorithm_names())}")
         return self
+
+    @property
+    def reuses_rollout_graph(self) -> bool:
+        if self.reuse_rollout_graph is None:
+            return self.num_envs >= 4
+        return self.reuse_rollout_graph
 
     @property
     def first_episode_seed(self) -> int:
@@ -132,6 +142,16 @@ def _to_numpy(value: Any) -> Any:
     return value
 
 
+def _stack_tracked(steps: list[Evaluated]) -> Evaluated:
+    """Per-step ``[N, B]`` terms -> batch terms ``[N, T*B]`` (row ``t * B + b``)."""
+    def cat(xs: list[torch.Tensor]) -> torch.Tensor:
+        return torch.cat(xs, dim=1)
+
+    aux = {k: torch.stack([s.aux[k] for s in steps]) for k in steps[0].aux}
+    return Evaluated(cat([s.log_prob for s in steps]), cat([s.entropy for s in steps]),
+                     cat([s.value for s in steps]), aux)
+
+
 class Trainer:
     """Train one (scenario, algorithm, seed) run.
 
@@ -164,7 +184,8 @@ class Trainer:
     def _start_rollout(self) -> None:
         B = self.config.num_envs
         self.obs = torch.from_numpy(self.env.reset(seed=self.config.first_episode_seed))
-        self.fp = uniform_fingerprints(self.env.spec, B)
+        self._uniform_fp = uniform_fingerprints(self.env.spec, B)  # [B, N, A]
+        self.fp = self._uniform_fp.clone()
         self.first = torch.ones(B, dtype=torch.bool)
         self.state = self.policy.initial_state(B)
         self.ep_return = np.zeros(B)
@@ -174,8 +195,14 @@ class Trainer:
     def collect(self) -> list[dict[str, Any]]:
         """Fill the buffer with ``T_B`` steps; returns the training episodes that ended."""
         buf, start_state, ended = self.buffer, self.state, []
+        tracked = []
         for t in range(buf.T):
-            out = self.policy.act(self.obs, self.fp, self.first, self.state, self.generator)
+            if self.config.reuses_rollout_graph:
+                out, ev = self.policy.act_tracked(self.obs, self.fp, self.first, self.state,
+                                                  self.generator)
+                tracked.append(ev)
+            else:
+                out = self.policy.act(self.obs, self.fp, self.first, self.state, self.generator)
             buf.obs[t], buf.fingerprints[t], buf.first[t] = self.obs, self.fp, self.first
             buf.actions[t], buf.values[t] = out.actions, out.value
             obs, reward, done, info = self.env.step(out.actions.numpy())
@@ -184,13 +211,15 @@ class Trainer:
             buf.next_obs[t] = torch.from_numpy(info["final_obs"])
             self.obs, self.state = torch.from_numpy(obs), out.state
             self.first = torch.from_numpy(done)
-            self.fp = torch.where(self.first[:, None, None],
-                                  uniform_fingerprints(self.env.spec, len(done)), out.probs)
+            self.fp = out.probs
+            if done.any():
+                self.fp = torch.where(self.first[:, None, None], self._uniform_fp, out.probs)
             ended += self._account(info, done)
         self.env_steps += buf.T
         self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
                                                       self.state, self.generator)
         self._start_state = start_state
+        self._tracked = _stack_tracked(tracked) if tracked else None
         return ended
 
     def _account(self, info: dict[str, Any], done: np.ndarray) -> list[dict[str, Any]]:
@@ -217,7 +246,8 @@ class Trainer:
         ended = self.collect()
         self.learner.set_progress(self.env_steps)
         batch = self.buffer.batch(self._bootstrap, self._start_state)
-        self._last_logs = self.learner.update(batch, self.env_steps)
+        self._last_logs = self.learner.update(batch, self.env_steps, self._tracked)
+        self._tracked = None
         self._last_logs["lr"] = self.learner.optimizer.param_groups[0]["lr"]
         self.updates += 1
         if ended and self.config.log_test_episodes:

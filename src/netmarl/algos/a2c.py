@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from netmarl.algos.policy import NetworkedPolicy, State
+from netmarl.algos.policy import Evaluated, NetworkedPolicy, State
 from netmarl.config import StrictModel
 
 __all__ = ["A2CConfig", "Batch", "RolloutBuffer", "spatial_weights", "training_rewards",
@@ -124,7 +124,8 @@ class A2CLearner:
                  total_steps: int):
         self.policy, self.config, self.total_steps = policy, config, total_steps
         self.optimizer = torch.optim.RMSprop(policy.parameters(), lr=config.lr,
-                                             alpha=config.rms_alpha, eps=config.rms_eps)
+                                             alpha=config.rms_alpha, eps=config.rms_eps,
+                                             foreach=True)
         self.weights = spatial_weights(distances, config.coop_gamma)  # [N, N]
 
     def set_progress(self, env_steps: int) -> float:
@@ -137,15 +138,20 @@ class A2CLearner:
             group["lr"] = lr
         return lr
 
-    def update(self, batch: Batch, step: int) -> dict[str, float]:
-        """One gradient step on ``batch``; ``step`` (env steps) names the update in errors."""
+    def update(self, batch: Batch, step: int, tracked: Evaluated | None = None
+               ) -> dict[str, float]:
+        """One gradient step on ``batch``; ``step`` (env steps) names the update in errors.
+
+        ``tracked`` holds the rollout's own graph (:meth:`NetworkedPolicy.act_tracked`); without
+        it the batch is recomputed from its start state, as the reference does.
+        """
         cfg = self.config
         with torch.no_grad():
             rewards = training_rewards(batch.rewards, self.weights, cfg.reward_norm,
                                        cfg.reward_clip)
             returns = nstep_returns(rewards, batch.done, batch.bootstrap, cfg.gamma)
             advantages = returns - batch.values
-        terms, logs = self.losses(batch, returns, advantages)
+        terms, logs = self.losses(batch, returns, advantages, tracked)
         for name, value in terms.items():
             if not torch.isfinite(value):
                 raise NumericalError(f"{name} is {value.item()} at env step {step}")
@@ -161,27 +167,30 @@ class A2CLearner:
                     loss=float(loss.detach()))
         return logs
 
-    def losses(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor
+    def recompute(self, batch: Batch) -> Evaluated:
+        """Re-run the batch from its start state (all agents, all steps) with autograd."""
+        T, B, N = batch.actions.shape
+        out = self.policy.unroll(batch.obs, batch.fingerprints, batch.first, batch.start_state)
+        chosen, entropy, values = self.policy.evaluate_actions(
+            out.hidden, batch.actions.reshape(T * B, N))
+        return Evaluated(chosen, entropy, values, out.aux)
+
+    def losses(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,
+               tracked: Evaluated | None = None
                ) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
         """Policy, value, entropy and protocol losses: per-agent means, summed over agents."""
-        cfg, policy = self.config, self.policy
+        cfg = self.config
         T, B, N = batch.actions.shape
-        out = policy.unroll(batch.obs, batch.fingerprints, batch.first, batch.start_state)
-        logp = policy.log_probs(out.hidden)  # [N, T*B, A]
-        actions = batch.actions.reshape(T * B, N)  # [R, N]
-        chosen = logp.gather(-1, actions.T[..., None]).squeeze(-1)  # [N, R]
-        probs = logp.exp()
-        entropy = -torch.where(probs > 0, probs * logp, torch.zeros_like(probs)).sum(-1)  # [N, R]
-        values = policy.values(out.hidden, actions)  # [N, R]
+        ev = tracked if tracked is not None else self.recompute(batch)
         ret = returns.reshape(T * B, N).T  # [N, R]
         adv = advantages.reshape(T * B, N).T
         terms = {
-            "policy_loss": -(chosen * adv).mean(dim=1).sum(),
-            "value_loss": cfg.value_coef * ((ret - values) ** 2).mean(dim=1).sum(),
-            "entropy_loss": -cfg.entropy_coef * entropy.mean(dim=1).sum(),
+            "policy_loss": -(ev.log_prob * adv).mean(dim=1).sum(),
+            "value_loss": cfg.value_coef * ((ret - ev.value) ** 2).mean(dim=1).sum(),
+            "entropy_loss": -cfg.entropy_coef * ev.entropy.mean(dim=1).sum(),
         }
-        aux_loss, logs = policy.protocol.auxiliary_loss(out.aux, batch)
+        aux_loss, logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
         if aux_loss.requires_grad:
             terms["imag_loss"] = aux_loss
-        logs["entropy"] = float(entropy.detach().mean())
+        logs["entropy"] = float(ev.entropy.detach().mean())
         return terms, logs

@@ -70,10 +70,13 @@ class ProtocolContext:
         self._nbr_weight = self.nbr_mask.to(torch.float32)[:, :, None, None]  # [N, D, 1, 1]
 
     def gather(self, x: torch.Tensor) -> torch.Tensor:
-        """Neighbours' rows, concatenated: ``x [N, R, F] -> [N, R, D * F]`` (zeros as padding)."""
+        """Neighbours' rows, concatenated: ``x [N, R, F] -> [N, R, D * F]``.
+
+        Padding slots repeat the agent's own row; every layer that reads a gather has frozen
+        zero weights there (``netmarl.nn``), so they carry no information.
+        """
         n, r, f = x.shape
         picked = x.index_select(0, self.nbr_index.flatten()).view(n, self.max_degree, r, f)
-        picked = picked * self._nbr_weight  # padding slots -> 0
         return picked.permute(0, 2, 1, 3).reshape(n, r, self.max_degree * f)
 
     def neighbor_mean(self, x: torch.Tensor) -> torch.Tensor:

@@ -34,7 +34,6 @@ class CommNet(CommProtocol):
         self.msg_encoder = StackedLinear(n, h, h, in_mask=ctx.block_mask(h), generator=g)
         self.act = torch.relu if options.activation == "relu" else torch.tanh
         self.static_size = self.dynamic_size = h
-        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
         s_v = torch.cat([obs, self.ctx.gather(obs)], dim=-1)
@@ -43,4 +42,4 @@ class CommNet(CommProtocol):
     def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
                 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         # Linear message term, zero for agents that receive nothing (bias included).
-        return self.msg_encoder(self.ctx.neighbor_mean(h_prev)) * self._has_nbr, {}
+        return self.msg_encoder(self.ctx.neighbor_mean(h_prev)), {}

@@ -39,7 +39,7 @@ class DIAL(CommProtocol):
             torch.ones(n, h, dtype=torch.bool), include_self=False), generator=g)
         self.sender = StackedLinear(n, h, h, generator=g) if options.sender_layer else None
         self.static_size = self.dynamic_size = h
-        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]
+        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]  # [N, 1, 1]
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
         e_s = torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
@@ -50,4 +50,4 @@ class DIAL(CommProtocol):
     def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
                 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         sent = torch.relu(self.sender(h_prev)) if self.sender is not None else h_prev
-        return torch.relu(self.msg_encoder(self.ctx.gather(sent))) * self._has_nbr, {}
+        return torch.relu(self.msg_encoder(self.ctx.gather(sent))), {}

@@ -25,7 +25,6 @@ class IA2CFingerprint(CommProtocol):
         self.fp_encoder = StackedLinear(n, d * a, h, in_mask=ctx.neighborhood_mask(
             ctx.action_mask, include_self=False), generator=g)
         self.static_size = 2 * h
-        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]  # [N, 1, 1]
 
     def lstm_in_mask(self) -> torch.Tensor:
         h = self.ctx.hidden
@@ -34,5 +33,5 @@ class IA2CFingerprint(CommProtocol):
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
         e_s = torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
-        e_p = torch.relu(self.fp_encoder(self.ctx.gather(fingerprints))) * self._has_nbr
+        e_p = torch.relu(self.fp_encoder(self.ctx.gather(fingerprints)))
         return Encoded(torch.cat([e_s, e_p], dim=-1), {})  # [N, R, 2H]

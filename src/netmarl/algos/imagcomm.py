@@ -95,7 +95,7 @@ class ImagComm(NeurComm):
         preds = self.imagine(extras["e_s"], h_prev)  # [k, N, B, F]
         k, n, b, f = preds.shape
         beliefs = preds.permute(1, 2, 0, 3).reshape(n, b, k * f)  # b_{j,t}
-        e_b = torch.relu(self.belief_encoder(self.ctx.gather(beliefs))) * self._has_nbr
+        e_b = torch.relu(self.belief_encoder(self.ctx.gather(beliefs)))
         return torch.cat([self.encode_messages(h_prev), e_b], dim=-1), {"imagined": preds}
 
     # ------------------------------------------------------------------ loss (6c)

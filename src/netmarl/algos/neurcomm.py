@@ -35,7 +35,6 @@ class NeurComm(CommProtocol):
             torch.ones(n, h, dtype=torch.bool), include_self=False), generator=g)
         self.static_size = 2 * h
         self.dynamic_size = h
-        self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]  # [N, 1, 1]
 
     def lstm_in_mask(self) -> torch.Tensor:
         h, ctx = self.ctx.hidden, self.ctx
@@ -50,12 +49,12 @@ class NeurComm(CommProtocol):
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
         e_s = self.encode_state(obs)
-        e_p = torch.relu(self.fp_encoder(self.ctx.gather(fingerprints))) * self._has_nbr
+        e_p = torch.relu(self.fp_encoder(self.ctx.gather(fingerprints)))
         return Encoded(torch.cat([e_s, e_p], dim=-1), {"e_s": e_s})  # static [N, R, 2H]
 
     def encode_messages(self, h_prev: torch.Tensor) -> torch.Tensor:
         """``e_m = relu(FC(h_{N_i,t-1}))``: ``h_prev [N, B, H] -> [N, B, H]``."""
-        return torch.relu(self.msg_encoder(self.ctx.gather(h_prev))) * self._has_nbr
+        return torch.relu(self.msg_encoder(self.ctx.gather(h_prev)))
 
     def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
                 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:

@@ -25,7 +25,7 @@ from torch import nn
 from netmarl.algos.base import CommProtocol, ProtocolContext
 from netmarl.nn import StackedLinear, StackedLSTMCell, masked_log_softmax
 
-__all__ = ["NetworkedPolicy", "Unrolled", "ActStep"]
+__all__ = ["NetworkedPolicy", "Unrolled", "ActStep", "Evaluated"]
 
 State = tuple[torch.Tensor, torch.Tensor]
 
@@ -36,6 +36,16 @@ class Unrolled:
 
     hidden: torch.Tensor  # [N, T*B, H]  h_{i,t} for every step (agent-first)
     state: State  # final (h, c), each [N, B, H]
+    aux: dict[str, torch.Tensor]  # protocol outputs stacked over time, [T, ...]
+
+
+@dataclass
+class Evaluated:
+    """What the A2C losses need for a batch, agent-first ``[N, R]`` (with autograd history)."""
+
+    log_prob: torch.Tensor  # [N, R] log pi of the taken actions
+    entropy: torch.Tensor  # [N, R]
+    value: torch.Tensor  # [N, R]
     aux: dict[str, torch.Tensor]  # protocol outputs stacked over time, [T, ...]
 
 
@@ -75,6 +85,8 @@ class NetworkedPolicy(nn.Module):
                                  ctx.neighborhood_mask(ctx.action_mask, include_self=False)], 1)
         self.critic = StackedLinear(n, h + ctx.max_degree * a, 1, in_mask=critic_mask,
                                     generator=g)
+        sizes = torch.as_tensor(ctx.spec.action_sizes)
+        self.register_buffer("_last_action", (sizes - 1)[:, None], persistent=False)  # [N, 1]
 
     # ------------------------------------------------------------------ recurrent trunk
     def initial_state(self, num_envs: int) -> State:
@@ -100,11 +112,13 @@ class NetworkedPolicy(nn.Module):
         static_gates = torch.baddbmm(self.lstm.bias, enc.static, static_w).view(N, T, B, -1)
         extras = {k: v.view(N, T, B, *v.shape[2:]) for k, v in enc.extras.items()}
         keep = (~first).to(obs.dtype)[:, None, :, None]  # [T, 1, B, 1]
+        starts = first.any(dim=1).tolist()  # zero the state only where an episode starts
         dyn_w = self._dynamic_weight()
         h, c = state
         hiddens, aux_steps = [], []
         for t in range(T):
-            h, c = h * keep[t], c * keep[t]
+            if starts[t]:
+                h, c = h * keep[t], c * keep[t]
             gates = static_gates[:, t]
             if self.protocol.dynamic_size:
                 dyn, aux = self.protocol.message({k: v[:, t] for k, v in extras.items()}, h)
@@ -133,7 +147,40 @@ class NetworkedPolicy(nn.Module):
         onehot = nn.functional.one_hot(actions.T, self.ctx.n_actions).to(hidden.dtype)
         return self.critic(torch.cat([hidden, self.ctx.gather(onehot)], dim=-1)).squeeze(-1)
 
+    def evaluate_actions(self, hidden: torch.Tensor, actions: torch.Tensor
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Log-probability, entropy and value of ``actions [R, N]`` under ``hidden [N, R, H]``.
+
+        Returns:
+            ``log_prob [N, R]``, ``entropy [N, R]``, ``value [N, R]``.
+        """
+        logp = self.log_probs(hidden)  # [N, R, A]
+        chosen = logp.gather(-1, actions.T[..., None]).squeeze(-1)
+        probs = logp.exp()
+        entropy = -torch.where(probs > 0, probs * logp, torch.zeros_like(probs)).sum(-1)
+        return chosen, entropy, self.values(hidden, actions)
+
     # ------------------------------------------------------------------ acting
+    def _decide(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
+                state: State, generator: torch.Generator | None, greedy: bool
+                ) -> tuple[ActStep, Evaluated]:
+        out = self.unroll(obs[None], fingerprints[None], first[None], state)
+        logp = self.log_probs(out.hidden)  # [N, B, A]
+        with torch.no_grad():
+            probs = logp.exp()
+            if greedy:
+                actions = probs.argmax(dim=-1)  # [N, B]
+            else:  # inverse-CDF sampling: one uniform per agent and copy
+                u = torch.rand(probs.shape[:2] + (1,), generator=generator)  # [N, B, 1]
+                actions = (probs.cumsum(dim=-1) < u).sum(dim=-1)
+                actions = torch.minimum(actions, self._last_action)  # rounding guard
+        value = self.values(out.hidden, actions.T)  # [N, B]
+        chosen = logp.gather(-1, actions[..., None]).squeeze(-1)  # [N, B]
+        entropy = -torch.where(probs > 0, probs * logp, torch.zeros_like(probs)).sum(-1)
+        step = ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.detach().T,
+                       value.detach().T, (out.state[0].detach(), out.state[1].detach()))
+        return step, Evaluated(chosen, entropy, value, {k: v[0] for k, v in out.aux.items()})
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
             state: State, generator: torch.Generator | None = None, greedy: bool = False
@@ -142,19 +189,18 @@ class NetworkedPolicy(nn.Module):
 
         Actions are sampled (``greedy=False``) or the arg-max (CACC evaluation, algo_spec 4.2).
         """
-        out = self.unroll(obs[None], fingerprints[None], first[None], state)
-        logp = self.log_probs(out.hidden)  # [N, B, A]
-        probs = logp.exp()
-        if greedy:
-            actions = probs.argmax(dim=-1)  # [N, B]
-        else:
-            n, b, a = probs.shape
-            actions = torch.multinomial(probs.reshape(n * b, a), 1, generator=generator)
-            actions = actions.view(n, b)
-        value = self.values(out.hidden, actions.T)  # [N, B]
-        chosen = logp.gather(-1, actions[..., None]).squeeze(-1)
-        return ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.T, value.T,
-                       out.state)
+        return self._decide(obs, fingerprints, first, state, generator, greedy)[0]
+
+    def act_tracked(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
+                    state: State, generator: torch.Generator | None = None
+                    ) -> tuple[ActStep, Evaluated]:
+        """:meth:`act` that also keeps the autograd graph of this step (``[N, B]`` terms).
+
+        A2C is on-policy with one update per batch, so the rollout's forward pass *is* the
+        training forward pass: keeping its graph saves recomputing the batch (the reference's
+        "training recomputation", algo_spec 1.7) and gives the same gradients.
+        """
+        return self._decide(obs, fingerprints, first, state, generator, greedy=False)
 
     @torch.no_grad()
     def bootstrap_value(self, obs: torch.Tensor, fingerprints: torch.Tensor,

@@ -3,11 +3,12 @@
 Tensors are laid out agent-first, ``[N, R, F]`` (N agents, R rows = time x copies, F features), so
 each layer is a single ``torch.baddbmm`` with no transposes (DESIGN.md, "The data path").
 
-Heterogeneous agents (Monaco) use zero-padded inputs. A layer may take an ``in_mask [N, in]``
-(and ``out_mask [N, out]``) naming each agent's real inputs (outputs): the weights are
-initialised exactly as a per-agent ``nn.Linear`` of the real size would be (orthogonal, gain 1,
-zero bias; algo_spec 1.10) and are zero elsewhere. Padded inputs are zero, so they receive zero
-gradient and the padded weights stay zero: padding changes no result.
+Heterogeneous agents (Monaco) and absent neighbours use padding. A layer may take an
+``in_mask [N, in]`` (and ``out_mask [N, out]``) naming each agent's real inputs (outputs): the
+weights are initialised exactly as a per-agent ``nn.Linear`` of the real size would be
+(orthogonal, gain 1, zero bias; algo_spec 1.10), are zero elsewhere, and their gradients are
+masked so the padded weights stay zero: whatever sits in a padded input slot, padding changes no
+result.
 """
 
 from __future__ import annotations
@@ -54,6 +55,27 @@ def _orthogonal_(t: torch.Tensor, gain: float, generator: torch.Generator | None
         t.copy_(q * gain)
 
 
+def _freeze_padding(weight: nn.Parameter, bias: nn.Parameter | None,
+                    in_mask: torch.Tensor | None, out_mask: torch.Tensor | None) -> None:
+    """Keep padded weights exactly zero: their gradients are masked on every backward.
+
+    Padded input slots may then carry any value (a gather's padding points at the agent
+    itself): they meet a zero weight, so neither outputs nor input gradients see them. An agent
+    with no real input at all (an empty neighbour block) also gets a frozen zero bias, so the
+    layer outputs exactly zero for it.
+    """
+    if in_mask is None and out_mask is None:
+        return
+    n, fan_in, fan_out = weight.shape
+    rows = torch.ones(n, fan_in, dtype=torch.bool) if in_mask is None else in_mask.bool()
+    cols = torch.ones(n, fan_out, dtype=torch.bool) if out_mask is None else out_mask.bool()
+    w_mask = (rows[:, :, None] & cols[:, None, :]).to(weight.dtype)  # [N, in, out]
+    weight.register_hook(lambda g: g * w_mask)
+    if bias is not None:
+        b_mask = (rows.any(dim=1)[:, None] & cols).to(bias.dtype)[:, None, :]  # [N, 1, out]
+        bias.register_hook(lambda g: g * b_mask)
+
+
 class StackedLinear(nn.Module):
     """N independent affine maps applied in one call: ``[N, R, in] -> [N, R, out]``.
 
@@ -74,6 +96,7 @@ class StackedLinear(nn.Module):
         self.weight = nn.Parameter(orthogonal_stack(n_agents, in_features, out_features,
                                                     in_mask, out_mask, generator=generator))
         self.bias = nn.Parameter(torch.zeros(n_agents, 1, out_features))
+        _freeze_padding(self.weight, self.bias, in_mask, out_mask)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x [N, R, in]`` -> ``[N, R, out]``."""
@@ -104,6 +127,7 @@ class StackedLSTMCell(nn.Module):
                                                        generator=generator))
         # nn.LSTMCell has two biases; their sum is all that matters, both start at zero.
         self.bias = nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size))
+        _freeze_padding(self.weight_ih, None, in_mask, None)
 
     def input_gates(self, x: torch.Tensor) -> torch.Tensor:
         """The input part of the gates, ``[N, R, 4H]``; may be precomputed for many steps."""
@@ -118,10 +142,41 @@ class StackedLSTMCell(nn.Module):
                                  f"{self.input_size}], got {tuple(x.shape)}")
             gates_x = self.input_gates(x)
         gates = torch.baddbmm(gates_x, h, self.weight_hh)  # [N, R, 4H]
-        i, f, g, o = gates.chunk(4, dim=-1)
-        c_new = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-        h_new = torch.sigmoid(o) * torch.tanh(c_new)
+        return _LSTMPointwise.apply(gates, c)
+
+
+class _LSTMPointwise(torch.autograd.Function):
+    """The LSTM's gate arithmetic as one autograd node (forward and backward by hand).
+
+    With tensors this small, autograd's per-node cost, not arithmetic, dominates a backward
+    pass through time; this replaces about a dozen nodes per cell step with one.
+    """
+
+    @staticmethod
+    def forward(ctx, gates: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        hsz = c.shape[-1]
+        act = torch.sigmoid(gates)  # i, f, o use it; g's quarter is replaced below
+        g = torch.tanh(gates[..., 2 * hsz: 3 * hsz])
+        i, f, o = act[..., :hsz], act[..., hsz: 2 * hsz], act[..., 3 * hsz:]
+        c_new = torch.addcmul(f * c, i, g)
+        tc = torch.tanh(c_new)
+        h_new = o * tc
+        ctx.save_for_backward(act, g, c, tc)
         return h_new, c_new
+
+    @staticmethod
+    def backward(ctx, dh: torch.Tensor, dc_new: torch.Tensor):
+        act, g, c, tc = ctx.saved_tensors
+        hsz = c.shape[-1]
+        i, f, o = act[..., :hsz], act[..., hsz: 2 * hsz], act[..., 3 * hsz:]
+        if dh is None:
+            dh = torch.zeros_like(tc)
+        dc = dh * o * (1 - tc * tc)
+        if dc_new is not None:
+            dc = dc + dc_new
+        d_gates = torch.cat([dc * g * i * (1 - i), dc * c * f * (1 - f),
+                             dc * i * (1 - g * g), dh * tc * o * (1 - o)], dim=-1)
+        return d_gates, dc * f
 
 
 def masked_log_softmax(logits: torch.Tensor, action_mask: torch.Tensor) -> torch.Tensor:
