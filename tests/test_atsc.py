@@ -443,3 +443,22 @@ def test_training_update(cache, scenario, algo):
         assert any(not (a == b.detach()).all() for a, b in zip(before, trainer.policy.parameters()))
     finally:
         trainer.close()
+
+
+def test_workers_need_no_main_guard(cache, tmp_path):
+    """B > 1 from a plain script (no ``if __name__ == "__main__"``) must not re-run the script."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "plain.py"
+    script.write_text(
+        "import numpy as np\n"
+        "from netmarl.envs import make\n"
+        f"env = make('atsc_grid', num_envs=2, episode_seconds=20, cache_dir={cache!r})\n"
+        "env.reset(seed=1)\n"
+        "print('RAN', env.step(np.zeros((2, 25), dtype=int))[1].shape)\n"
+        "env.close()\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-500:]
+    assert out.stdout.count("RAN") == 1 and "(2, 25)" in out.stdout

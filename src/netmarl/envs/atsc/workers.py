@@ -1,7 +1,11 @@
 """Copies of a scenario behind one interface: in-process (B = 1) or one worker process each.
 
-libsumo holds one simulation per process, so B > 1 copies run in ``spawn``-ed worker processes,
-each owning one :class:`~netmarl.envs.atsc.sim.SumoCopy`. Workers start once and are reused across
+libsumo holds one simulation per process, so B > 1 copies run in worker processes, each owning
+one :class:`~netmarl.envs.atsc.sim.SumoCopy`. A worker is a fresh interpreter started with
+``subprocess`` (``python -c "...worker_entry(fd)"``) and talks over a socket pair wrapped in a
+``multiprocessing`` connection. Unlike ``multiprocessing``'s spawn, this never re-imports the
+user's main script, so scripts need no ``if __name__ == "__main__"`` guard, and unlike fork it
+inherits no simulator or torch state. Workers start once and are reused across
 episodes; commands and arrays travel over pipes. Every wait on a worker has a timeout and checks
 that the worker is alive, so a dead worker (or a dead SUMO) raises :class:`WorkerError` naming the
 worker, its episode seed and the message, instead of hanging. On any worker error, on ``close`` and
@@ -10,10 +14,15 @@ on garbage collection every worker is stopped (and killed if it does not stop).
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import os
 import signal
+import socket
+import subprocess
+import sys
 import time
 import weakref
+from multiprocessing.connection import Connection
+from pathlib import Path
 from collections.abc import Sequence
 from typing import Any
 
@@ -51,9 +60,19 @@ class LocalCopies:
         self.copies = []
 
 
-def _worker_main(conn: Any, kwargs: dict[str, Any]) -> None:
-    """Worker loop: build one copy, then answer ``(method, args)`` commands until ``close``."""
+def worker_entry(fd: int) -> None:
+    """Entry point of a worker interpreter: serve the copy whose arguments arrive first."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and closes us
+    conn = Connection(fd)
+    try:
+        kwargs = conn.recv()
+    except (EOFError, OSError):
+        return
+    _serve(conn, kwargs)
+
+
+def _serve(conn: Any, kwargs: dict[str, Any]) -> None:
+    """Worker loop: build one copy, then answer ``(method, args)`` commands until ``close``."""
     copy = None
     try:
         copy = SumoCopy(**kwargs)
@@ -80,6 +99,22 @@ def _worker_main(conn: Any, kwargs: dict[str, Any]) -> None:
             copy.close()
 
 
+def _launch(b: int, kwargs: dict[str, Any]) -> tuple[subprocess.Popen, Connection]:
+    """Start worker ``b`` as a fresh interpreter and send it the copy's arguments."""
+    mine, theirs = socket.socketpair()
+    fd = theirs.fileno()
+    src_root = str(Path(__file__).resolve().parents[3])  # the folder holding netmarl/
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (src_root, env.get("PYTHONPATH")) if p)
+    code = f"from netmarl.envs.atsc.workers import worker_entry; worker_entry({fd})"
+    proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=(fd,), env=env,
+                            stdin=subprocess.DEVNULL)
+    theirs.close()
+    conn = Connection(mine.detach())
+    conn.send(kwargs)
+    return proc, conn
+
+
 def _shutdown(procs: list[Any], conns: list[Any]) -> None:
     """Ask every worker to close, then terminate / kill the ones still running."""
     for conn in conns:
@@ -89,14 +124,18 @@ def _shutdown(procs: list[Any], conns: list[Any]) -> None:
             pass
     deadline = time.monotonic() + 10.0
     for p in procs:
-        p.join(max(0.0, deadline - time.monotonic()))
+        try:
+            p.wait(max(0.01, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
     for p in procs:
-        if p.is_alive():
-            p.terminate()
-            p.join(2.0)
-        if p.is_alive():
-            p.kill()
-            p.join(2.0)
+        for stop in (p.terminate, p.kill):
+            if p.poll() is None:
+                stop()
+                try:
+                    p.wait(2.0)
+                except subprocess.TimeoutExpired:
+                    pass
     for conn in conns:
         conn.close()
 
@@ -110,19 +149,14 @@ class WorkerPool:
     """
 
     def __init__(self, kwargs_list: Sequence[dict[str, Any]], timeout: float):
-        ctx = mp.get_context("spawn")  # no fork: the parent may hold torch threads or SUMO
         self.timeout = timeout
         self.procs, self.conns = [], []
         self.seeds = [None] * len(kwargs_list)
         self._finalizer = weakref.finalize(self, _shutdown, self.procs, self.conns)
         for b, kw in enumerate(kwargs_list):
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker_main, args=(child, kw), daemon=True,
-                               name=f"netmarl-atsc-worker{b}")
-            proc.start()
-            child.close()
+            proc, conn = _launch(b, kw)
             self.procs.append(proc)
-            self.conns.append(parent)
+            self.conns.append(conn)
         for b in range(len(self.procs)):
             self._receive(b, "start")
 
@@ -139,14 +173,14 @@ class WorkerPool:
         conn, proc = self.conns[b], self.procs[b]
         deadline = time.monotonic() + self.timeout
         while not conn.poll(0.2):
-            if not proc.is_alive():
-                self._fail(b, what, f"worker process died (exit code {proc.exitcode})")
+            if proc.poll() is not None:
+                self._fail(b, what, f"worker process died (exit code {proc.returncode})")
             if time.monotonic() > deadline:
                 self._fail(b, what, f"no reply within {self.timeout:g} s")
         try:
             status, value = conn.recv()
         except (EOFError, OSError):
-            self._fail(b, what, f"worker process died (exit code {proc.exitcode})")
+            self._fail(b, what, f"worker process died (exit code {proc.poll()})")
         if status != "ok":
             self._fail(b, what, value)
         return value
