@@ -462,3 +462,26 @@ def test_workers_need_no_main_guard(cache, tmp_path):
                          timeout=120)
     assert out.returncode == 0, out.stderr[-500:]
     assert out.stdout.count("RAN") == 1 and "(2, 25)" in out.stdout
+
+
+def _children(pid):
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as fh:
+            return [int(x) for x in fh.read().split()]
+    except OSError:
+        return []
+
+
+def test_killed_traci_sumo_names_worker_seed_and_sumo(cache):
+    env = grid(cache, num_envs=2, backend="traci", worker_timeout=30)
+    env.reset(seed=31)
+    env.step(np.zeros((2, 25), dtype=int))
+    workers = env._copies.pids
+    sumos = _children(workers[0])
+    assert len(sumos) == 1
+    os.kill(sumos[0], signal.SIGKILL)
+    with pytest.raises(WorkerError, match=r"worker 0 \(episode seed 31\)"):
+        env.step(np.zeros((2, 25), dtype=int))
+    env.close()
+    time.sleep(0.2)
+    assert not any(_alive(p) for p in workers + sumos + _children(workers[1]))

@@ -23,7 +23,7 @@ from netmarl.algos import algorithm_names, build_policy
 from netmarl.algos.a2c import A2CConfig, A2CLearner, RolloutBuffer
 from netmarl.algos.policy import Evaluated
 from netmarl.config import ConfigError, StrictModel, build
-from netmarl.envs import make, scenario_names
+from netmarl.envs import env_config, make, scenario_names
 from netmarl.rollout import run_episodes, uniform_fingerprints
 
 __all__ = ["TrainConfig", "Trainer", "load_preset", "resolve_config", "TRAIN_FIELDS"]
@@ -122,6 +122,7 @@ def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None
     from netmarl.algos import protocol_class
 
     build(protocol_class(algo).Options, cfg.protocol, where=f"protocol ({algo})")
+    env_config(scenario, **cfg.env)
     return cfg
 
 
@@ -194,6 +195,7 @@ class Trainer:
 
     def collect(self) -> list[dict[str, Any]]:
         """Fill the buffer with ``T_B`` steps; returns the training episodes that ended."""
+        self.state = (self.state[0].detach(), self.state[1].detach())  # truncate BPTT here
         buf, start_state, ended = self.buffer, self.state, []
         tracked = []
         for t in range(buf.T):
@@ -215,7 +217,7 @@ class Trainer:
             if done.any():
                 self.fp = torch.where(self.first[:, None, None], self._uniform_fp, out.probs)
             ended += self._account(info, done)
-        self.env_steps += buf.T
+        self.env_steps += buf.T * self.config.num_envs  # control steps over all copies
         self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
                                                       self.state, self.generator)
         self._start_state = start_state
@@ -259,7 +261,7 @@ class Trainer:
             self.episodes += 1
             rows.append({"episode": self.episodes, "env_steps": self.env_steps,
                          "updates": self.updates, **row, **self._loss_columns(),
-                         "steps_per_s": self.config.a2c.batch_size / dt,
+                         "steps_per_s": self.config.a2c.batch_size * self.config.num_envs / dt,
                          "wall_s": round(self.wall_s, 3)})
         return rows
 
@@ -287,7 +289,7 @@ class Trainer:
         return hasattr(self.env, "state_dict") or bool(self.first.all())
 
     def state_dict(self) -> dict[str, Any]:
-        h, c = self.state
+        h, c = (x.detach() for x in self.state)
         state = {
             "policy": self.policy.state_dict(), "optimizer": self.learner.optimizer.state_dict(),
             "counters": {"env_steps": self.env_steps, "updates": self.updates,

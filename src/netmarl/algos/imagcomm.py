@@ -26,9 +26,10 @@ Options (documented readings of the paper's ambiguities):
 * ``imagination_steps`` k >= 1 (A14) and ``coupling``: ``"local"`` rolls each agent's world
   model on its own abstract state, exactly A14. A local roll adds no graph reach, so k > 1
   predicts further in time but carries no farther information than k = 1. ``"neighbors"`` feeds
-  every roll after the first with the mean of the neighbours' previous roll, so each extra step
-  of imagination reaches one hop further (the paper's Proposition 1: information k steps
-  earlier). For k = 1 the two are identical.
+  every roll after the first with the mean of the neighbours' previous roll, so the message of
+  agent j reaches k hops around j: distant information arrives earlier, as the paper's
+  Proposition 1 argues (``tests/test_propagation.py`` derives and checks the exact delays).
+  For k = 1 the two are identical.
 """
 
 from __future__ import annotations

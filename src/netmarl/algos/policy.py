@@ -176,9 +176,10 @@ class NetworkedPolicy(nn.Module):
                 actions = torch.minimum(actions, self._last_action)  # rounding guard
         value = self.values(out.hidden, actions.T)  # [N, B]
         chosen = logp.gather(-1, actions[..., None]).squeeze(-1)  # [N, B]
-        entropy = -torch.where(probs > 0, probs * logp, torch.zeros_like(probs)).sum(-1)
+        p = logp.exp() if torch.is_grad_enabled() else probs
+        entropy = -torch.where(p > 0, p * logp, torch.zeros_like(p)).sum(-1)
         step = ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.detach().T,
-                       value.detach().T, (out.state[0].detach(), out.state[1].detach()))
+                       value.detach().T, out.state)  # state keeps its graph (BPTT)
         return step, Evaluated(chosen, entropy, value, {k: v[0] for k, v in out.aux.items()})
 
     @torch.no_grad()

@@ -15,7 +15,7 @@ from typing import Any
 
 from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError
 
-__all__ = ["make", "make_parallel_env", "SCENARIOS", "ScenarioEntry", "BatchedEnv", "EnvSpec",
+__all__ = ["make", "make_parallel_env", "env_config", "SCENARIOS", "ScenarioEntry", "BatchedEnv", "EnvSpec",
            "EnvStateError", "scenario_names"]
 
 
@@ -56,6 +56,29 @@ def _entry(name: str) -> ScenarioEntry:
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
     return SCENARIOS[name]
+
+
+def env_config(name: str, **overrides: Any) -> Any:
+    """Validate scenario overrides without starting anything; returns the typed config.
+
+    Raises:
+        ValueError: an unknown scenario, key or out-of-range value (one line).
+    """
+    _entry(name)
+    if "scenario" in overrides:
+        raise ValueError("'scenario' is set by the scenario name, not as an override")
+    from netmarl.config import build
+
+    if name.startswith("cacc_"):
+        from netmarl.envs.cacc import CACCConfig
+
+        return build(CACCConfig, {"scenario": name.removeprefix("cacc_"), **overrides},
+                     where=name)
+    from netmarl.envs.atsc.config import SCENARIO_DEFAULTS, ATSCConfig
+
+    scenario = name.removeprefix("atsc_")
+    return build(ATSCConfig, {"scenario": scenario, **SCENARIO_DEFAULTS[scenario],
+                              **overrides}, where=name)
 
 
 def make(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,

@@ -1,0 +1,120 @@
+"""Training and evaluation end to end: every algorithm, run folders, resume, CLI."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from netmarl.algos import algorithm_names
+from netmarl.cli import main
+from netmarl.config import ConfigError
+from netmarl.evaluate import evaluate
+from netmarl.runs import RunDir
+from netmarl.train import TrainConfig, load_preset, resolve_config, train
+
+
+def tiny(algo, scenario="cacc_catchup", **extra):
+    over = {"total_steps": 180, "a2c.batch_size": 30, "checkpoint_every": 2,
+            "env.episode_seconds": 6.0, "env.done_granularity": 30, **extra}
+    return resolve_config(scenario, algo, over)
+
+
+@pytest.mark.parametrize("algo", algorithm_names())
+def test_every_algorithm_trains_checkpoints_and_evaluates(algo, tmp_path):
+    cfg = tiny(algo, num_envs=2)
+    path = train(cfg, tmp_path / "run", progress=False)
+    run = RunDir(path)
+    assert run.latest_checkpoint() is not None and run.config_path.is_file()
+    rows = run.train_csv.read_text().splitlines()
+    assert len(rows) > 1 and rows[0].startswith("episode,env_steps")
+    summary = evaluate(path, seeds=[2000, 2010, 2020])
+    assert summary["episodes"] == 3 and np.isfinite(summary["mean_reward"])
+    assert (run.eval_dir / "traffic.csv").is_file()
+
+
+def test_resume_reproduces_an_uninterrupted_run(tmp_path):
+    cfg = resolve_config("cacc_catchup", "imagcomm", {"total_steps": 1200, "checkpoint_every": 5})
+    train(cfg, tmp_path / "a", progress=False)
+    train(cfg, tmp_path / "b", progress=False, stop_after_updates=7)  # "killed" after 7
+    train(cfg, tmp_path / "b", progress=False)  # the same command again resumes at update 5
+    a = RunDir(tmp_path / "a").load_latest_valid().state
+    b = RunDir(tmp_path / "b").load_latest_valid().state
+    for k in a["policy"]:
+        assert torch.equal(a["policy"][k], b["policy"][k]), k
+    rows_a = (tmp_path / "a" / "train.csv").read_text().splitlines()
+    rows_b = (tmp_path / "b" / "train.csv").read_text().splitlines()
+    episodes = [r.split(",")[0] for r in rows_b[1:]]
+    assert episodes == [str(k) for k in range(1, len(rows_a))]  # no duplicates, none missing
+    assert [r.split(",")[5] for r in rows_a] == [r.split(",")[5] for r in rows_b]
+
+
+def test_resume_refuses_a_different_config(tmp_path):
+    train(tiny("ia2c"), tmp_path / "r", progress=False)
+    with pytest.raises(ValueError, match="a2c.lr"):
+        train(tiny("ia2c", **{"a2c.lr": 0.01}), tmp_path / "r", progress=False)
+    train(tiny("ia2c", **{"a2c.lr": 0.01}), tmp_path / "r", fresh=True, progress=False)
+
+
+def test_presets_hold_the_reference_hyper_parameters():
+    p = load_preset("cacc_slowdown", "ia2c_fp")
+    assert p["a2c"]["coop_gamma"] == 0.9 and p["a2c"]["reward_norm"] == 800
+    assert load_preset("atsc_monaco", "imagcomm")["protocol"]["imag_weight"] == 0.1
+    assert load_preset("atsc_grid", "neurcomm")["a2c"]["batch_size"] == 120
+    for scenario in ("cacc_catchup", "cacc_slowdown", "atsc_grid", "atsc_monaco"):
+        for algo in algorithm_names():
+            cfg = resolve_config(scenario, algo)
+            assert cfg.total_steps == 1_000_000 and cfg.num_envs == 1
+
+
+def test_cli_builds_the_same_config_as_python(tmp_path):
+    run = tmp_path / "cli"
+    code = main(["train", "--scenario", "cacc_catchup", "--algo", "neurcomm", "--steps", "120",
+                 "--seed", "3", "--set", "a2c.lr=0.001", "--set", "env.episode_seconds=6",
+                 "--set", "a2c.batch_size=30", "--set", "env.done_granularity=30",
+                 "--run-dir", str(run), "--no-progress"])
+    assert code == 0
+    saved = TrainConfig.model_validate(RunDir(run).read_config())
+    expected = resolve_config("cacc_catchup", "neurcomm", {
+        "total_steps": 120, "seed": 3, "a2c.lr": 0.001, "env.episode_seconds": 6,
+        "a2c.batch_size": 30, "env.done_granularity": 30})
+    assert saved == expected
+    assert main(["evaluate", str(run), "--episodes", "2"]) == 0
+    summary = json.loads((run / "eval" / "summary.json").read_text())
+    assert summary["eval_seeds"] == [2000, 2010]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--scenario", "nope", "--algo", "ia2c"], "unknown scenario 'nope'"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "x"], "unknown algorithm 'x'"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "a2c.lrr=1"],
+     "unknown key 'a2c.lrr'"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "a2c.gamma=2"],
+     "a2c.gamma=2"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "imagcomm", "--set",
+      "protocol.imag_wieght=1"], "unknown key 'imag_wieght'"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "noequals"],
+     "expected KEY=VALUE"),
+    (["evaluate", "/nonexistent/run"], "not a run folder"),
+    (["evaluate", ".", "--seeds", "a:b"], "START:STOP"),
+])
+def test_bad_input_is_one_line_on_stderr(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+
+
+def test_unknown_env_key_is_rejected_before_any_folder_is_made(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key 'n_vehicle'"):
+        resolve_config("cacc_catchup", "ia2c", {"env.n_vehicle": 3})
+    with pytest.raises(ConfigError, match="n_vehicles=1"):
+        resolve_config("cacc_catchup", "ia2c", {"env.n_vehicles": 1})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_console_script_help():
+    out = subprocess.run([sys.executable, "-m", "netmarl.cli", "train", "--help"],
+                         capture_output=True, text=True, check=True).stdout
+    assert "--scenario" in out and "--set" in out
