@@ -477,11 +477,11 @@ def test_killed_traci_sumo_names_worker_seed_and_sumo(cache):
     env.reset(seed=31)
     env.step(np.zeros((2, 25), dtype=int))
     workers = env._copies.pids
-    sumos = _children(workers[0])
-    assert len(sumos) == 1
+    sumos = _children(workers[0]) + _children(workers[1])
+    assert len(sumos) == 2
     os.kill(sumos[0], signal.SIGKILL)
-    with pytest.raises(WorkerError, match=r"worker 0 \(episode seed 31\)"):
+    with pytest.raises(WorkerError, match=r"worker 0 \(episode seed 31\) failed in step"):
         env.step(np.zeros((2, 25), dtype=int))
     env.close()
     time.sleep(0.2)
-    assert not any(_alive(p) for p in workers + sumos + _children(workers[1]))
+    assert not any(_alive(p) for p in workers + sumos)
