@@ -118,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
     ev.add_argument("--envs", type=int, help="copies evaluated together")
     ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
+    try:  # sweep / plot / report live with the experiment tooling
+        from netmarl.experiments.cli import register
+    except ImportError:
+        pass
+    else:
+        COMMANDS.update(register(sub))
     return parser
 
 
