@@ -8,7 +8,11 @@ For each scenario it measures, in the same run:
 * for the grid, the same with the reference's detector output (one XML interval per detector per
   second to a real file) and the size of that file;
 * the environment with uniformly random actions: B = 1 and 2, libsumo and TraCI. ``steps/s`` counts
-  batched ``env.step`` calls; ``copy-steps/s`` = B x steps/s.
+  batched ``env.step`` calls; ``copy-steps/s`` = B x steps/s. Random signals congest the network
+  more than the static programs, so SUMO itself runs slower than in the floor run; for the
+  in-process B = 1 libsumo run the script therefore also times the calls to SUMO's
+  ``simulation.step`` and reports ``sim_share``, the fraction of env time spent simulating (the
+  rest is the environment's own overhead).
 
 Usage::
 
@@ -70,18 +74,34 @@ def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
     """Random actions over one episode; steps/s of the batched step loop (reset excluded)."""
     env = make(scenario, num_envs=num_envs, backend=backend, episode_seconds=seconds,
                autoreset=False)
+    in_sim = [0.0]
     try:
         sizes = np.asarray(env.spec.action_sizes)
         rng = np.random.default_rng(0)
         env.reset(seed=10000)
+        copies = getattr(env._copies, "copies", None)
+        if copies and backend == "libsumo":  # in-process: time SUMO's own stepping
+            sim = copies[0].handle.api.simulation
+            real_step = sim.step
+
+            def timed_step(*args):
+                t = time.perf_counter()
+                out = real_step(*args)
+                in_sim[0] += time.perf_counter() - t
+                return out
+
+            sim.step = timed_step
         t0 = time.perf_counter()
         for _ in range(env.spec.episode_steps):
             env.step(rng.integers(0, sizes, (num_envs, env.spec.n_agents)))
         wall = time.perf_counter() - t0
+        if copies and backend == "libsumo":
+            sim.step = real_step
     finally:
         env.close()
     sps = env.spec.episode_steps / wall
-    return {"wall_s": wall, "steps_per_s": sps, "copy_steps_per_s": sps * num_envs}
+    return {"wall_s": wall, "steps_per_s": sps, "copy_steps_per_s": sps * num_envs,
+            "sim_share": in_sim[0] / wall if in_sim[0] else None}
 
 
 def main() -> None:
@@ -107,10 +127,11 @@ def main() -> None:
         print(f"SUMO alone {name:26s} {f['wall_s']:6.2f} s  {f['control_steps_per_s']:7.1f} "
               f"steps/s{extra}")
     print(f"{'scenario':12s} {'backend':8s} {'B':>2s} {'steps/s':>8s} {'copy-steps/s':>13s} "
-          f"{'floor/env':>9s}")
+          f"{'floor/env':>9s} {'sim_share':>9s}")
     for r in rows:
+        share = f"{r['sim_share']:9.2f}" if r["sim_share"] else f"{'-':>9s}"
         print(f"{r['scenario']:12s} {r['backend']:8s} {r['num_envs']:2d} {r['steps_per_s']:8.1f} "
-              f"{r['copy_steps_per_s']:13.1f} {r['vs_floor']:9.2f}")
+              f"{r['copy_steps_per_s']:13.1f} {r['vs_floor']:9.2f} {share}")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "episode_seconds": seconds, "sumo_version": sumo_version(), "cpus": os.cpu_count(),

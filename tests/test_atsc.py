@@ -485,3 +485,24 @@ def test_killed_traci_sumo_names_worker_seed_and_sumo(cache):
     env.close()
     time.sleep(0.2)
     assert not any(_alive(p) for p in workers + sumos)
+
+
+def _shown_first_step(fix):
+    """Strings sent in the first step of a Monaco episode with every node on its last phase."""
+    with monaco_env(fix_reset_phase=fix, episode_seconds=50) as env:
+        env.reset(seed=2)
+        copy = env._copies.copies[0]
+        tls = copy.handle.api.trafficlight
+        start = [tls.getRedYellowGreenState(n) for n in env.layout.agent_ids]
+        sent, show = [], copy._show
+        copy._show = lambda strings: (sent.append(list(strings)), show(strings))[1]
+        env.step(np.asarray(env.spec.action_sizes)[None, :] - 1)
+        return start, sent[0], env.layout.phases
+
+
+def test_fix_reset_phase_uses_sumo_start_state():
+    start, faithful, phases = _shown_first_step(False)
+    assert faithful == [transition_state(p[0], p[-1]) for p in phases]  # env_spec 9.10
+    _, fixed, _ = _shown_first_step(True)
+    assert fixed == [transition_state(s, p[-1]) for s, p in zip(start, phases)]
+    assert fixed != faithful

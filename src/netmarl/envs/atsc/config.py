@@ -39,6 +39,9 @@ class ATSCConfig(StrictModel):
         dedupe_lanes: False (faithful): one state entry per signal link, repeated lanes counted
             per link in observation, reward and ``avg_queue`` (env_spec 9.1). True: one entry per
             distinct incoming lane (grid state 6).
+        fix_reset_phase: False (faithful): the first step's transition assumes the previous action
+            was 0 (env_spec 9.10). True: it starts from the signal state SUMO actually shows at
+            t = 0 (the static program's first phase), so the first switch gets a correct yellow.
         record_metrics: record the paper's per-second traffic rows and per-trip rows (test mode
             only); read them with ``env.pop_records()``.
         backend: ``"libsumo"`` (in-process, fastest) or ``"traci"`` (a SUMO server per copy).
@@ -72,6 +75,7 @@ class ATSCConfig(StrictModel):
     speed_dev: float | None = Field(None, ge=0)
     time_to_teleport: int = Field(600)
     dedupe_lanes: bool = False
+    fix_reset_phase: bool = False
     record_metrics: bool = False
     backend: Literal["libsumo", "traci"] = "libsumo"
     gui: bool = False

@@ -25,7 +25,7 @@ import numpy as np
 
 from netmarl.envs.atsc.config import ATSCConfig
 from netmarl.envs.atsc.layout import Layout
-from netmarl.envs.atsc.signals import transition_table
+from netmarl.envs.atsc.signals import transition_state, transition_table
 
 __all__ = ["SumoCopy", "CopyFiles", "sumo_binary"]
 
@@ -173,6 +173,7 @@ class SumoCopy:
         self.vehicle_vars = sorted(({SPEED, WAITING_TIME} if record else set())
                                    | ({LANE_POSITION, WAITING_TIME} if self.wait else set()))
         self.tracked: set[str] = set()
+        self.start_states: list[str] | None = None
         self.obs_index = _wave_wait_index(layout.obs_sizes) if self.wait else None
         if self.wait:
             self.zero_obs = np.zeros((N, 2 * S), dtype=np.float32)
@@ -223,6 +224,10 @@ class SumoCopy:
         self.seed, self.time, self.episode_open = int(seed), 0, True
         self.tracked = set()
         self.prev[:] = 0  # the reference assumes action 0 before the first step (env_spec 9.10)
+        self.start_states = None
+        if self.cfg.fix_reset_phase:  # ...or, on request, the state SUMO really shows at t = 0
+            tls = self.handle.api.trafficlight
+            self.start_states = [tls.getRedYellowGreenState(n) for n in self.layout.agent_ids]
         self.shown = [None] * self.layout.n_agents
         self.last_obs = self.zero_obs
         self.last_halting = np.zeros(len(self.layout.reward_ids))
@@ -262,8 +267,12 @@ class SumoCopy:
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One control step with ``actions [N]``; returns ``obs [N, S_max]``, ``reward [N]``."""
         cfg, phases = self.cfg, self.layout.phases
-        yellow = [self.transitions[n][p][a] for n, (p, a) in enumerate(zip(self.prev, actions))]
         green = [phases[n][a] for n, a in enumerate(actions)]
+        if self.start_states is not None:  # first step with fix_reset_phase
+            yellow = [transition_state(s, g) for s, g in zip(self.start_states, green)]
+            self.start_states = None
+        else:
+            yellow = [self.transitions[n][p][a] for n, (p, a) in enumerate(zip(self.prev, actions))]
         if yellow != green and cfg.yellow_time > 0:
             self._show(yellow)
             self._advance(cfg.yellow_time)
