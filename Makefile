@@ -23,10 +23,12 @@ test: venv
 test-fast: venv
 	$(BIN)/python -m pytest -q -m "not slow"
 
+DEMO_RUN := runs/demo/cacc_catchup/imagcomm/seed0
+
 train: venv
-	$(BIN)/netmarl train --scenario cacc_catchup --algo imagcomm --steps 30000 --run-dir runs/demo/cacc_catchup/imagcomm/seed0
-	$(BIN)/netmarl evaluate runs/demo/cacc_catchup/imagcomm/seed0 --episodes 10
-	@echo "Results: runs/demo/cacc_catchup/imagcomm/seed0 (train.csv, eval/summary.json)"
+	$(BIN)/netmarl train --scenario cacc_catchup --algo imagcomm --envs 8 --steps 80000 --run-dir $(DEMO_RUN)
+	$(BIN)/netmarl evaluate $(DEMO_RUN)
+	@echo "Results: $(DEMO_RUN)/ (config.yaml, train.csv, tb/, checkpoints/, eval/summary.json)"
 
 bench-quick: venv
 	$(BIN)/python benchmarks/run.py --quick
