@@ -14,10 +14,14 @@ For each scenario it measures, in the same run:
   ``simulation.step`` and reports ``sim_share``, the fraction of env time spent simulating (the
   rest is the environment's own overhead).
 
+With ``--train`` it also times NeurComm training (rollout + update, the paper's T_B = 120) on the
+same settings, as control steps per second.
+
 Usage::
 
-    python benchmarks/bench_atsc_env.py            # full 3600 s episodes
-    python benchmarks/bench_atsc_env.py --short    # 900 s episodes (quick check)
+    python benchmarks/bench_atsc_env.py                    # full 3600 s episodes
+    python benchmarks/bench_atsc_env.py --short            # 900 s episodes (quick check)
+    python benchmarks/bench_atsc_env.py --short --train    # plus NeurComm training steps/s
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -104,9 +108,31 @@ def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
             "sim_share": in_sim[0] / wall if in_sim[0] else None}
 
 
+def train_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
+    """NeurComm training steps/s (env steps per wall second over whole iterations)."""
+    from netmarl.train import Trainer, resolve_config
+
+    cfg = resolve_config(scenario, "neurcomm", {"num_envs": num_envs, "env.backend": backend,
+                                                "env.episode_seconds": seconds})
+    trainer = Trainer(cfg)
+    try:
+        steps = cfg.a2c.batch_size * num_envs
+        iters = max(1, (seconds // 5) // cfg.a2c.batch_size)
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            trainer.iteration()
+        wall = time.perf_counter() - t0
+    except Exception as err:  # report, do not hide, a failing algorithm
+        return {"error": f"{type(err).__name__}: {err}"}
+    finally:
+        trainer.close()
+    return {"wall_s": wall, "train_steps_per_s": iters * steps / wall}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="900 s episodes instead of 3600 s")
+    parser.add_argument("--train", action="store_true", help="also time NeurComm training")
     args = parser.parse_args()
     seconds = 900 if args.short else 3600
     rows, floors = [], {}
@@ -120,6 +146,8 @@ def main() -> None:
                 r = env_run(scenario, seconds, num_envs, backend)
                 r.update(scenario=scenario, backend=backend, num_envs=num_envs,
                          vs_floor=floors[scenario]["control_steps_per_s"] / r["steps_per_s"])
+                if args.train:
+                    r["train"] = train_run(scenario, seconds, num_envs, backend)
                 rows.append(r)
     print(f"episode {seconds} s, SUMO {sumo_version()}, {os.cpu_count()} CPUs")
     for name, f in floors.items():
@@ -130,8 +158,11 @@ def main() -> None:
           f"{'floor/env':>9s} {'sim_share':>9s}")
     for r in rows:
         share = f"{r['sim_share']:9.2f}" if r["sim_share"] else f"{'-':>9s}"
+        train = r.get("train", {})
+        tr = (f" train {train['train_steps_per_s']:6.1f} steps/s" if "train_steps_per_s" in train
+              else f" train failed: {train['error'][:60]}" if train else "")
         print(f"{r['scenario']:12s} {r['backend']:8s} {r['num_envs']:2d} {r['steps_per_s']:8.1f} "
-              f"{r['copy_steps_per_s']:13.1f} {r['vs_floor']:9.2f} {share}")
+              f"{r['copy_steps_per_s']:13.1f} {r['vs_floor']:9.2f} {share}{tr}")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
         "episode_seconds": seconds, "sumo_version": sumo_version(), "cpus": os.cpu_count(),
