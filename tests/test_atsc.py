@@ -59,7 +59,8 @@ def run(env, steps, policy="cycle", seed=10000):
         if policy == "cycle":
             a = np.repeat(cycle_actions(env, t), env.num_envs, axis=0)
         else:
-            a = rng.integers(0, np.asarray(env.spec.action_sizes), (env.num_envs, env.spec.n_agents))
+            sizes = np.asarray(env.spec.action_sizes)
+            a = rng.integers(0, sizes, (env.num_envs, env.spec.n_agents))
         o, r, _, _ = env.step(a)
         obs.append(o)
         rewards.append(r)

@@ -154,7 +154,7 @@ class ATSCEnv(BatchedEnv):
         seeds = self._seeds[rows] + self.num_envs
         new = self._copies.call("reset", {int(b): (int(s),) for b, s in zip(rows, seeds)})
         obs = obs.copy()
-        for b, s in zip(rows, seeds):
+        for b in rows:
             obs[b] = new[int(b)]
         self._seeds[rows] = seeds
         self._t[rows] = 0
