@@ -78,8 +78,10 @@ class NetworkedPolicy(nn.Module):
         super().__init__()
         self.ctx, self.protocol = ctx, protocol
         n, h, a, g = ctx.n_agents, ctx.hidden, ctx.n_actions, ctx.generator
+        split = protocol.static_size if protocol.combine == "concat" else None
         self.lstm = StackedLSTMCell(n, protocol.lstm_input_size, h,
-                                    in_mask=protocol.lstm_in_mask(), generator=g)
+                                    in_mask=protocol.lstm_in_mask(), generator=g,
+                                    input_split=split)
         self.actor = StackedLinear(n, h, a, out_mask=ctx.action_mask, generator=g)
         critic_mask = torch.cat([torch.ones(n, h, dtype=torch.bool),
                                  ctx.neighborhood_mask(ctx.action_mask, include_self=False)], 1)
@@ -108,7 +110,7 @@ class NetworkedPolicy(nn.Module):
             raise ValueError(f"obs must be [T, B, N={self.ctx.n_agents}, S={self.ctx.obs_dim}]"
                              f", got {tuple(obs.shape)}")
         enc = self.protocol.encode(to_agent_first(obs), to_agent_first(fingerprints))
-        static_w = self.lstm.weight_ih[:, : enc.static.shape[-1]]
+        static_w = self.lstm.weight_ih_blocks[0]
         static_gates = torch.baddbmm(self.lstm.bias, enc.static, static_w).view(N, T, B, -1)
         extras = {k: v.view(N, T, B, *v.shape[2:]) for k, v in enc.extras.items()}
         keep = (~first).to(obs.dtype)[:, None, :, None]  # [T, 1, B, 1]
@@ -133,9 +135,7 @@ class NetworkedPolicy(nn.Module):
 
     def _dynamic_weight(self) -> torch.Tensor:
         """The LSTM input-weight rows that multiply the per-step message, ``[N, F_dyn, 4H]``."""
-        if self.protocol.combine == "sum":
-            return self.lstm.weight_ih
-        return self.lstm.weight_ih[:, self.protocol.static_size:]
+        return self.lstm.weight_ih_blocks[-1]  # "sum": the same block as the static part
 
     # ------------------------------------------------------------------ heads
     def log_probs(self, hidden: torch.Tensor) -> torch.Tensor:

@@ -118,16 +118,29 @@ class StackedLSTMCell(nn.Module):
 
     def __init__(self, n_agents: int, input_size: int, hidden_size: int,
                  in_mask: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, input_split: int | None = None):
         super().__init__()
         self.n_agents, self.input_size, self.hidden_size = n_agents, input_size, hidden_size
-        self.weight_ih = nn.Parameter(orthogonal_stack(n_agents, input_size, 4 * hidden_size,
-                                                       in_mask, generator=generator))
+        init = orthogonal_stack(n_agents, input_size, 4 * hidden_size, in_mask,
+                                generator=generator)  # [N, in, 4H]
+        # Input weights may be stored as two row blocks (static inputs | per-step messages) so
+        # that each part multiplies its own parameter: slicing one parameter per step would make
+        # every backward step allocate a gradient of the full weight.
+        cuts = [0, input_split, input_size] if input_split and input_split < input_size else [
+            0, input_size]
+        self.weight_ih_blocks = nn.ParameterList(
+            [nn.Parameter(init[:, a:b].clone()) for a, b in zip(cuts[:-1], cuts[1:])])
+        for block, (a, b) in zip(self.weight_ih_blocks, zip(cuts[:-1], cuts[1:])):
+            _freeze_padding(block, None, None if in_mask is None else in_mask[:, a:b], None)
         self.weight_hh = nn.Parameter(orthogonal_stack(n_agents, hidden_size, 4 * hidden_size,
                                                        generator=generator))
         # nn.LSTMCell has two biases; their sum is all that matters, both start at zero.
         self.bias = nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size))
-        _freeze_padding(self.weight_ih, None, in_mask, None)
+
+    @property
+    def weight_ih(self) -> torch.Tensor:
+        """All input weights, ``[N, in, 4H]``."""
+        return torch.cat(list(self.weight_ih_blocks), dim=1)
 
     def input_gates(self, x: torch.Tensor) -> torch.Tensor:
         """The input part of the gates, ``[N, R, 4H]``; may be precomputed for many steps."""
