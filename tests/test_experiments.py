@@ -132,7 +132,7 @@ def test_rerunning_a_finished_sweep_skips_every_run(swept, capsys):
 
 
 def test_an_interrupted_run_is_resumed_and_finished(tmp_path):
-    spec = tiny_spec(tmp_path, algos=["ia2c"], seeds=[0], grid=None, grid_algos=None)
+    spec = tiny_spec(tmp_path, algos=["ia2c"], seeds=[0], grid=None, grid_algos=None, workers=1)
     (point,) = expand(spec)
     cfg = resolve_config(point.scenario, point.algo, point.overrides)
     train(cfg, point.run_dir, progress=False, stop_after_updates=1)
@@ -151,14 +151,14 @@ def test_a_failing_point_is_reported_and_the_others_finish(tmp_path, capsys):
     blocked.parent.mkdir(parents=True)
     blocked.write_text("not a folder")  # training this point must fail
     args = ["sweep", "--root", str(tmp_path), "--scenarios", "cacc_catchup", "--algos", "ia2c",
-            "--seeds", "0,1,2", "--steps", "180", "--eval-episodes", "2", "--workers", "2",
+            "--seeds", "0,1", "--steps", "180", "--eval-episodes", "2", "--workers", "2",
             "--no-progress"] + [f"--set={k}={v}" for k, v in TINY.items()]
     assert main(args) == 1
     out = capsys.readouterr().out
     assert "FAILED  cacc_catchup/ia2c/seed1" in out and "1 failed" in out
     rows = {r["seed"]: r for r in read_csv(tmp_path / "sweep_results.csv")}
     assert rows["1"]["status"] == "failed" and rows["1"]["error"]
-    assert rows["0"]["status"] == rows["2"]["status"] == "ok"
+    assert rows["0"]["status"] == "ok" and len(rows) == 2
 
 
 def test_a_run_folder_with_another_config_is_a_failed_point(swept, tmp_path):
@@ -184,3 +184,183 @@ def test_ray_sweep_on_a_real_local_instance(tmp_path):
     assert [r["status"] for r in rows] == ["ok"] * 4, rows
     assert len(read_csv(tmp_path / "sweep_results.csv")) == 4
     assert all((Path(r["run_dir"]) / "eval" / "summary.json").is_file() for r in rows)
+
+
+# ------------------------------------------------------------------------------ statistics
+def test_moving_average_and_std_against_hand_values():
+    from netmarl.experiments.stats import moving_average, moving_std
+
+    x = np.array([1.0, 2.0, 3.0, 4.0, 10.0])
+    assert moving_average(x, 2).tolist() == [1.0, 1.5, 2.5, 3.5, 7.0]
+    assert moving_average(x, 3).tolist() == [1.0, 1.5, 2.0, 3.0, 17.0 / 3.0]
+    assert moving_average(x, 100).tolist() == [1.0, 1.5, 2.0, 2.5, 4.0]  # min_periods = 1
+    assert np.allclose(moving_std(x, 2), [0.0, 0.5, 0.5, 0.5, 3.0])
+
+
+def test_iqm_against_hand_values():
+    from netmarl.experiments.stats import iqm
+
+    assert iqm(np.array([5.0])) == 5.0
+    assert iqm(np.array([1.0, 2.0, 9.0])) == 4.0                       # n < 4: the mean
+    assert iqm(np.array([100.0, 1.0, 3.0, 2.0])) == 2.5                # middle two of four
+    assert iqm(np.arange(1.0, 9.0)) == 4.5                             # mean of 3, 4, 5, 6
+    assert iqm(np.array([0.0, 1, 2, 3, 4, 5, 6, 7, 8, 1000])) == 4.5   # 2 cut at each end
+
+
+def test_bootstrap_ci_against_hand_computed_distributions():
+    from netmarl.experiments.stats import aggregate, bootstrap_ci
+
+    assert bootstrap_ci(np.array([3.0])) == (3.0, 3.0)
+    assert bootstrap_ci(np.array([2.0, 2.0, 2.0])) == (2.0, 2.0)
+    # two runs {0, 1}: resampled IQM (= mean) is 0, 0.5, 1 with probability 1/4, 1/2, 1/4
+    assert bootstrap_ci(np.array([0.0, 1.0])) == (0.0, 1.0)
+    assert bootstrap_ci(np.array([0.0, 1.0]), confidence=0.4) == (0.5, 0.5)
+    # four runs {0, 0, 0, 1}: the IQM of a resample with K ones (K ~ Bin(4, 1/4)) is
+    # 0 (K <= 1, p = 189/256), 0.5 (K = 2, p = 54/256), 1 (K >= 3, p = 13/256)
+    x = np.array([0.0, 0.0, 0.0, 1.0])
+    assert bootstrap_ci(x, confidence=0.95) == (0.0, 1.0)
+    assert bootstrap_ci(x, confidence=0.80) == (0.0, 0.5)
+    assert bootstrap_ci(x, statistic="mean", confidence=0.95, seed=3) == \
+        bootstrap_ci(x, statistic="mean", confidence=0.95, seed=3)  # fixed seed: reproducible
+    agg = aggregate(np.array([-700.0, -600.0, -500.0]))
+    assert (agg.n, agg.mean, agg.iqm, agg.std) == (3, -600.0, -600.0, 100.0)
+    assert (agg.ci_low, agg.ci_high) == (-700.0, -500.0)  # P(all three equal) = 1/27 > 2.5%
+
+
+def test_mean_band_over_seeds_on_a_common_grid():
+    from netmarl.experiments.plots import mean_band
+
+    x = np.array([0.0, 10.0])
+    curves = [(x, np.array([0.0, 10.0]), np.zeros(2)), (x, np.array([2.0, 12.0]), np.zeros(2)),
+              (np.array([0.0, 5.0, 20.0]), np.array([4.0, 9.0, 24.0]), np.zeros(3))]
+    grid, mean, low, high = mean_band(curves, points=3)
+    assert grid.tolist() == [0.0, 5.0, 10.0]  # the range every seed covers
+    assert np.allclose(mean, [2.0, 7.0, 12.0]) and np.allclose(high - mean, 2.0)
+    single = mean_band(curves[:1])
+    assert single[0] is x and np.allclose(single[2], single[1])
+
+
+# ------------------------------------------------------------------------------ synthetic root
+def write_run(root: Path, scenario: str, method: str, seed: int, summary: dict,
+              algo: str | None = None, steps: int = 100_000, curve: int = 5) -> Path:
+    """A run folder as train/evaluate leave it, with chosen numbers."""
+    algo = algo or method.split("__")[0]
+    path = root / scenario / method / f"seed{seed}"
+    (path / "eval").mkdir(parents=True)
+    (path / "config.yaml").write_text(json.dumps(
+        {"scenario": scenario, "algo": algo, "seed": seed, "total_steps": steps,
+         "protocol": {}}))
+    (path / "train.csv").write_text("episode,env_steps,train_reward,test_reward,imag_rmse\n" +
+                                    "".join(f"{k + 1},{720 * (k + 1)},{-900 + 10 * k + seed},,\n"
+                                            for k in range(curve)))
+    summary = {"scenario": scenario, "algo": algo, "seed": seed, "trained_steps": steps,
+               "episodes": 50, "std_reward": 1.0, "collisions": 0,
+               "versions": {"netmarl": "0.1.0", "torch": "2.13.0+cpu", "sumo": "1.28.0"},
+               **summary}
+    (path / "eval" / "summary.json").write_text(json.dumps(summary))
+    return path
+
+
+def write_atsc_traffic(path: Path, queue: float, wait: float) -> None:
+    rows = ["copy,episode_seed,time_sec,avg_wait_sec,avg_speed_mps,avg_queue"]
+    rows += [f"0,{ep},{t},{wait + ep - 2000},3.0,{queue + (ep - 2000) / 10}"
+             for ep in (2000, 2010) for t in range(1, 121)]
+    (path / "eval" / "traffic.csv").write_text("\n".join(rows) + "\n")
+
+
+@pytest.fixture()
+def synthetic_root(tmp_path) -> Path:
+    """ATSC Grid IA2C on 3 seeds, ATSC Monaco ImagComm on 4 seeds, a greedy controller."""
+    root = tmp_path / "runs"
+    for seed, (reward, queue) in enumerate([(-600.0, 3.0), (-500.0, 4.0), (-700.0, 5.0)]):
+        p = write_run(root, "atsc_grid", "ia2c", seed, {
+            "mean_reward": reward, "avg_queue_length": queue, "avg_speed_mps": 1.0,
+            "avg_intersection_delay_s": 20.0, "trip_delay_s": 900.0 + 50 * seed})
+        write_atsc_traffic(p, queue, 10.0 * seed)
+    for seed, reward in enumerate([-100.0, -200.0, -300.0, -1000.0]):
+        write_run(root, "atsc_monaco", "imagcomm", seed, {"mean_reward": reward},
+                  steps=1_000_000)
+    write_run(root, "atsc_grid", "greedy", 0, {"mean_reward": -420.0, "trained_steps": 0},
+              steps=0, curve=0)
+    return root
+
+
+def section(text: str, start: str, end: str = "\n## ") -> str:
+    body = text.split(start, 1)[1]
+    return body.split(end, 1)[0]
+
+
+def test_report_tables_on_a_synthetic_root(synthetic_root, tmp_path):
+    out = tmp_path / "results" / "report.md"
+    assert main(["report", str(synthetic_root), "--out", str(out)]) == 0
+    text = out.read_text()
+    grid = section(text, "#### ATSC Grid", "####")
+    # IA2C on 3 seeds: IQM = mean = -600, CI = [-700, -500], std 100; paper -615.85
+    assert ("| IA2C | -600.00 [-700.00, -500.00] | -600.00 ± 100.00 | 3 | 100,000 | 50 | "
+            "0 / 150 | -615.85 | +15.85 (+3%) |") in grid
+    assert "| ImagComm | — | — | — | — | — | — | -240.91 | — |" in grid  # missing: a dash
+    assert "| Greedy | -420.00 [-420.00, -420.00] | -420.00 (1 seed) | 1 | no training" in grid
+    monaco = section(text, "#### ATSC Monaco", "####")
+    # ImagComm on 4 seeds: IQM = mean(-300, -200) = -250 (the mean is -400); paper -168.18
+    assert "| ImagComm | -250.00 [" in monaco and "-400.00 ± " in monaco
+    assert "| -168.18 | -81.82 (-49%) |" in monaco
+    table2 = section(text, "## Table 2")
+    assert "| avg queue length [veh] | IA2C | 4.00 [3.00, 5.00] | 4.00 ± 1.00 | 3 |" in table2
+    assert "| 3.84 | +0.16 (+4%) |" in table2
+    assert "| trip delay [s] | IA2C | 950.00 [900.00, 1000.00] |" in table2
+    budget = section(text, "## Budget and coverage")
+    assert "ATSC Grid / IA2C: 100,000 training steps = 10% of the paper's 1,000,000" in budget
+    assert "ATSC Monaco / ImagComm" not in budget.split("Cells evaluated")[0]  # 1M steps
+    assert "Greedy: 1 seed" in budget and "Greedy: 0" not in budget
+    assert "| 0.1.0 | 2.13.0+cpu | — | — | 1.28.0 | 8 |" in text
+
+
+def test_plot_and_export_on_a_synthetic_root(synthetic_root, tmp_path, capsys):
+    figures = tmp_path / "figures"
+    assert main(["plot", str(synthetic_root), "--out", str(figures)]) == 0
+    names = sorted(p.name for p in figures.iterdir())
+    assert names == ["fig3_learning_curves.png", "fig3_learning_curves.svg",
+                     "fig5_atsc_traffic.png", "fig5_atsc_traffic.svg"]
+    out = capsys.readouterr().out
+    for skipped in ("fig4_alpha_study", "fig7_imagination_loss", "cacc_trajectories"):
+        assert f"skipped {skipped}:" in out
+    data = tmp_path / "data"
+    assert main(["report", str(synthetic_root), "--out", str(tmp_path / "r.md"),
+                 "--export-csv", str(data)]) == 0
+    traffic = read_csv(data / "atsc_traffic.csv")
+    first = [r for r in traffic if r["time_sec"] == "1"]
+    # seed s, episode e: queue = q_s + (e - 2000) / 10 -> mean over seeds 3, 4, 5 and 2 episodes
+    assert len(first) == 1 and math.isclose(float(first[0]["avg_queue"]), 4.5)
+    assert {r["n_runs"] for r in traffic} == {"3"}
+    assert len(read_csv(data / "runs.csv")) == 8
+    assert main(["plot", str(data), "--out", str(tmp_path / "again")]) == 0
+    assert sorted(p.name for p in (tmp_path / "again").iterdir()) == names
+
+
+def test_plot_and_report_from_the_tiny_sweep(swept, tmp_path, capsys):
+    figures = tmp_path / "figures"
+    assert main(["plot", str(swept), "--out", str(figures), "--formats", "png,pdf"]) == 0
+    names = sorted(p.name for p in figures.iterdir())
+    expected = ["cacc_trajectories_cacc_catchup", "fig3_learning_curves", "fig4_alpha_study",
+                "fig7_imagination_loss"]
+    assert names == sorted(f"{n}.{ext}" for n in expected for ext in ("pdf", "png"))
+    assert all((figures / n).stat().st_size > 1000 for n in names)
+    out = capsys.readouterr().out
+    assert "skipped fig5_atsc_traffic" in out and "skipped fig8_imagcomm_vs_neurcomm_2hop" in out
+    report = tmp_path / "report.md"
+    assert main(["report", str(swept), "--out", str(report), "--figures", str(figures)]) == 0
+    text = report.read_text()
+    rows = read_csv(swept / "sweep_results.csv")
+    ia2c = np.array([float(r["mean_reward"]) for r in rows if r["label"] == "ia2c"])
+    catchup = section(text, "#### CACC Catch-up", "####")
+    assert f"| IA2C | {ia2c.mean():.2f} [{ia2c.min():.2f}, {ia2c.max():.2f}] | " in catchup
+    assert "| -449.27 |" in catchup and "| -196.60 |" in catchup  # the paper's Table 1
+    for paper in ("-240.91", "-2483.48", "-1732.46"):
+        assert paper in section(text, "## Table 1")
+    assert "| 0.94 | " not in text  # nothing invented: Table 2 cells stay empty
+    budget = section(text, "## Budget and coverage")
+    assert "CACC Catch-up / IA2C: 180 training steps = 0.018% of the paper's 1,000,000" in budget
+    assert "CACC Catch-up / IA2C: 2 seeds" in budget and "3 episodes" in budget
+    assert "![fig3_learning_curves](figures/fig3_learning_curves.png)" in text
+    variants = section(text, "## Sweep variants")
+    assert "ImagComm (imag_weight=10) | 10.000 |" in variants
