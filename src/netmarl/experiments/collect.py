@@ -14,8 +14,9 @@ The tables (lists of flat dict rows, exported by :func:`export_tables` as CSV an
 * ``atsc_traffic``: per ATSC scenario and method, queue length and intersection delay per
   simulated second, averaged over evaluation episodes and seeds, trailing 60-s rolling mean
   (the reference notebook's ``rolling(60)``), kept every 10 s;
-* ``cacc_episode``: per CACC scenario and method, the headway and speed of every vehicle over the
-  first evaluation episode of the lowest seed.
+* ``cacc_episode``: per CACC scenario and algorithm (grid variants left out), the headway and
+  speed of every vehicle over the first evaluation episode of the lowest seed, at most
+  :data:`EPISODE_POINTS` evenly spaced steps.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ CURVE_WINDOW = 100      # episodes (paper sec. 5.2, algo_spec 4.1)
 CURVE_POINTS = 300      # points kept per run in curves.csv
 TRAFFIC_WINDOW = 60     # seconds (the reference notebook's rolling window, algo_spec 4.3)
 TRAFFIC_EVERY = 10      # seconds between kept points of atsc_traffic.csv
+EPISODE_POINTS = 200    # time points kept of the CACC evaluation episode
 _SEED_RE = re.compile(r"^seed(\d+)$")
 
 Rows = list[dict[str, Any]]
@@ -207,15 +209,15 @@ def _cacc_rows(runs: list[Run]) -> Rows:
     rows: Rows = []
     for run in runs:  # sorted by seed within a method: the lowest seed comes first
         key = (run.scenario, run.method)
-        if not run.scenario.startswith("cacc") or key in seen:
-            continue
+        if not run.scenario.startswith("cacc") or key in seen or "__" in run.method:
+            continue  # grid variants are left out: the figure shows one run per algorithm
         cols = _read_csv_columns(run.path / "eval" / "traffic.csv")
         if "episode_seed" not in cols:
             continue
         seen.add(key)
-        first = cols["episode_seed"] == np.nanmin(cols["episode_seed"])
+        first = np.flatnonzero(cols["episode_seed"] == np.nanmin(cols["episode_seed"]))
         n_vehicles = sum(1 for k in cols if re.fullmatch(r"headway_\d+_m", k))
-        for i in np.flatnonzero(first):
+        for i in first[subsample_indices(first.size, EPISODE_POINTS)]:
             for k in range(1, n_vehicles + 1):
                 rows.append({"scenario": run.scenario, "method": run.method, "seed": run.seed,
                              "episode_seed": int(cols["episode_seed"][i]),

@@ -127,7 +127,7 @@ def _ray_connect(ray: Any, address: str, workers: int) -> bool:
         return False
     if address == "local":
         ray.init(num_cpus=workers if workers > 1 else None, include_dashboard=False,
-                 log_to_driver=True)
+                 log_to_driver=True, _node_ip_address="127.0.0.1")  # loopback only
     else:
         ray.init(address=address, log_to_driver=True)
     return True
