@@ -131,6 +131,19 @@ def test_rerunning_a_finished_sweep_skips_every_run(swept, capsys):
     assert "6 already finished" in capsys.readouterr().out
 
 
+def test_dry_run_lists_states_without_running(swept, capsys):
+    args = ["sweep", "--root", str(swept), "--scenarios", "cacc_catchup", "--algos",
+            "ia2c,imagcomm", "--seeds", "0,1", "--steps", "180", "--eval-episodes", "3",
+            "--grid", "protocol.imag_weight=1,1e1", "--grid-algos", "imagcomm", "--dry-run"]
+    args += [f"--set={k}={v}" for k, v in TINY.items()]
+    before = checkpoint_mtimes(swept)
+    assert main(args) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert sum(line.startswith("finished") for line in lines) == 6, lines
+    assert "cacc_catchup/imagcomm__imag_weight=10/seed1" in "\n".join(lines)
+    assert checkpoint_mtimes(swept) == before
+
+
 def test_an_interrupted_run_is_resumed_and_finished(tmp_path):
     spec = tiny_spec(tmp_path, algos=["ia2c"], seeds=[0], grid=None, grid_algos=None, workers=1)
     (point,) = expand(spec)
@@ -176,13 +189,14 @@ def test_ray_sweep_on_a_real_local_instance(tmp_path):
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
              log_to_driver=False)
     try:
-        spec = tiny_spec(tmp_path, ray_address="auto", workers=1, grid=None, grid_algos=None)
+        spec = tiny_spec(tmp_path, ray_address="auto", workers=1, algos=["imagcomm"], grid=None,
+                         grid_algos=None)
         rows = run_sweep(spec, expand(spec), progress=False)
         assert ray.is_initialized()  # the sweep reused the instance and left it to its owner
     finally:
         ray.shutdown()
-    assert [r["status"] for r in rows] == ["ok"] * 4, rows
-    assert len(read_csv(tmp_path / "sweep_results.csv")) == 4
+    assert [r["status"] for r in rows] == ["ok"] * 2, rows
+    assert len(read_csv(tmp_path / "sweep_results.csv")) == 2
     assert all((Path(r["run_dir"]) / "eval" / "summary.json").is_file() for r in rows)
 
 

@@ -28,18 +28,29 @@ def _seeds(text: str | None) -> list[int] | None:
     return parse_seeds(text)
 
 
-def _pairs(pairs: Sequence[str], flag: str, as_list: bool) -> dict[str, Any]:
-    """``KEY=VALUE`` (or ``KEY=V1,V2`` for ``--grid``) -> dict, values YAML-parsed."""
+def _value(text: str) -> Any:
+    """YAML scalar rules, plus ``1e-5`` as a float (YAML 1.1 reads it as a string)."""
     from netmarl.config import parse_value
 
+    value = parse_value(text)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
+def _pairs(pairs: Sequence[str], flag: str, as_list: bool) -> dict[str, Any]:
+    """``KEY=VALUE`` (or ``KEY=V1,V2`` for ``--grid``) -> dict, values YAML-parsed."""
     out: dict[str, Any] = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():
             raise ValueError(f"{flag} {pair!r}: expected KEY=VALUE"
                              + (",VALUE..." if as_list else ""))
-        parsed = [parse_value(v) for v in value.split(",") if v.strip()] if as_list \
-            else parse_value(value)
+        parsed = [_value(v) for v in value.split(",") if v.strip()] if as_list \
+            else _value(value)
         out[key.strip()] = parsed
     return out
 

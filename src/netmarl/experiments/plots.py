@@ -10,7 +10,9 @@ Each figure is drawn only where its data exists (:func:`plot_all` says which wer
   x axis), per scenario;
 * ``fig5_atsc_traffic``: average queue length and average intersection delay over simulated
   time, per ATSC scenario and method (evaluation episodes averaged, 60-s rolling mean);
-* ``fig7_imagination_loss``: the imagination RMSE during training (100-episode moving average);
+* ``fig7_imagination_loss``: the imagination RMSE during training (100-episode moving average;
+  the same RMSE on every scenario, where the paper's Fig. 7b plots an unnormalised sum of
+  squared errors for Monaco, sec. C);
 * ``fig8_imagcomm_vs_neurcomm_2hop``: ImagComm against NeurComm-2Hop on CACC;
 * ``cacc_trajectories_<scenario>``: headway and speed of each vehicle over one evaluation episode.
 
@@ -92,7 +94,7 @@ def _figure(n_panels: int, rows: int = 1, width: float = 4.6, height: float = 3.
     from matplotlib.figure import Figure
 
     cols = max(1, -(-n_panels // rows))
-    fig = Figure(figsize=(width * cols, height * rows), layout="constrained")
+    fig = Figure(figsize=(max(width * cols, 7.0), height * rows), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)
     return fig, axes
@@ -222,7 +224,7 @@ def fig7(tables: dict[str, Rows], out: Path, formats: tuple[str, ...], band: str
     return _curves_figure(rows, out, "fig7_imagination_loss",
                           "Imagination module: RMSE of the predicted next state, 100-episode "
                           "moving average", "imag_rmse",
-                          "imagination RMSE (normalised state units)", formats, band)
+                          "imagination RMSE, mean over agents (state units)", formats, band)
 
 
 def _alpha_points(tables: dict[str, Rows]) -> dict[str, dict[float, list[float]]]:
