@@ -1,0 +1,188 @@
+"""Training-side benchmarks: CACC env throughput, training throughput per algorithm, the compute
+floor, a time breakdown, peak memory and scaling in the number of agents.
+
+Every figure is the median of ``reps`` repetitions with min and max beside it. Run through
+``benchmarks/run.py`` (``make bench`` / ``make bench-quick``), or alone:
+``python benchmarks/bench_training.py --quick``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+
+from netmarl.algos import algorithm_names
+from netmarl.envs import make
+from netmarl.train import Trainer, resolve_config
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values),
+            "reps": len(values)}
+
+
+def repeat(fn: Callable[[], float], reps: int) -> dict[str, float]:
+    return stats([fn() for _ in range(reps)])
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# ---------------------------------------------------------------------------- environment
+def cacc_env_rate(B: int, steps: int, n_vehicles: int = 8) -> float:
+    """Platoon-steps per second with random actions (actions drawn before timing)."""
+    env = make("cacc_catchup", num_envs=B, mode="train", n_vehicles=n_vehicles)
+    env.reset(seed=0)
+    acts = np.random.default_rng(0).integers(0, 4, size=(steps, B, n_vehicles))
+    t0 = time.perf_counter()
+    for a in acts:
+        env.step(a)
+    return steps * B / (time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------- training
+def trainer_for(scenario: str, algo: str, B: int, **extra: Any) -> Trainer:
+    over = {"num_envs": B, "log_test_episodes": False, **extra}
+    return Trainer(resolve_config(scenario, algo, over))
+
+
+def training_rate(scenario: str, algo: str, B: int, updates: int, **extra: Any) -> float:
+    """Env steps per second of the full loop (rollout + update), after one warm-up update."""
+    tr = trainer_for(scenario, algo, B, **extra)
+    tr.iteration()
+    start, t0 = tr.env_steps, time.perf_counter()
+    for _ in range(updates):
+        tr.iteration()
+    rate = (tr.env_steps - start) / (time.perf_counter() - t0)
+    tr.close()
+    return rate
+
+
+def compute_floor(scenario: str, algo: str, B: int, updates: int) -> float:
+    """Env steps per second of the bare batched forward + backward on random tensors."""
+    tr = trainer_for(scenario, algo, B, reuse_rollout_graph=False)
+    tr.collect()
+    batch = tr.buffer.batch(tr._bootstrap, tr._start_state)
+    batch.obs.normal_()
+    returns, adv = torch.randn_like(batch.values), torch.randn_like(batch.values)
+    params = list(tr.policy.parameters())
+
+    def once() -> None:
+        terms, _ = tr.learner.losses(batch, returns, adv)
+        grads = torch.autograd.grad(sum(terms.values()), params, allow_unused=True)
+        del grads
+
+    once()
+    t0 = time.perf_counter()
+    for _ in range(updates):
+        once()
+    steps = updates * tr.config.a2c.batch_size * B
+    tr.close()
+    return steps / (time.perf_counter() - t0)
+
+
+def breakdown(scenario: str, algo: str, B: int, updates: int) -> dict[str, float]:
+    """Share of wall time in env, policy forward (acting), update forward, backward, optimiser
+    and everything else (Python bookkeeping), measured by wrapping each call with a timer."""
+    tr = trainer_for(scenario, algo, B)
+    tr.iteration()
+    spent = {"env": 0.0, "act": 0.0, "update_forward": 0.0, "backward": 0.0, "optimizer": 0.0}
+
+    def timed(key: str, fn: Callable) -> Callable:
+        def wrapper(*a: Any, **k: Any) -> Any:
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key] += time.perf_counter() - t
+        return wrapper
+
+    tr.env.step = timed("env", tr.env.step)
+    tr.policy.act = timed("act", tr.policy.act)
+    tr.policy.act_tracked = timed("act", tr.policy.act_tracked)
+    tr.learner.losses = timed("update_forward", tr.learner.losses)
+    tr.learner.optimizer.step = timed("optimizer", tr.learner.optimizer.step)
+    orig_backward = torch.Tensor.backward
+    torch.Tensor.backward = timed("backward", orig_backward)
+    try:
+        t0 = time.perf_counter()
+        for _ in range(updates):
+            tr.iteration()
+        total = time.perf_counter() - t0
+    finally:
+        torch.Tensor.backward = orig_backward
+    spent["other"] = total - sum(spent.values())
+    out = {k: round(v / total, 4) for k, v in spent.items()}
+    out["steps_per_s"] = updates * tr.config.a2c.batch_size * B / total
+    tr.close()
+    return out
+
+
+# ---------------------------------------------------------------------------- suites
+def run_training_suite(quick: bool) -> dict[str, Any]:
+    reps = 3 if quick else 5
+    upd = 8 if quick else 25
+    algos = ["ia2c", "neurcomm", "imagcomm"] if quick else algorithm_names()
+    scenarios = ["cacc_catchup"] if quick else ["cacc_catchup", "cacc_slowdown"]
+    res: dict[str, Any] = {"cacc_env": {}, "training": {}, "floor": {}, "breakdown": {}}
+    for B in (1, 4, 16, 64):
+        res["cacc_env"][f"B={B}"] = repeat(lambda: cacc_env_rate(B, 400 if quick else 2000),
+                                           reps)
+    for scenario in scenarios:
+        for algo in algos:
+            for B in (1, 16):
+                key = f"{scenario}/{algo}/B={B}"
+                res["training"][key] = repeat(
+                    lambda: training_rate(scenario, algo, B, max(2, upd // (4 if B > 1 else 1))),
+                    reps)
+                res["floor"][key] = repeat(lambda: compute_floor(scenario, algo, B, upd), reps)
+    for algo in ("neurcomm", "imagcomm"):
+        for B in (1, 16):
+            res["breakdown"][f"cacc_catchup/{algo}/B={B}"] = breakdown("cacc_catchup", algo, B,
+                                                                      upd)
+    res["peak_rss_mb"] = peak_rss_mb()
+    return res
+
+
+def run_scaling_suite(quick: bool) -> dict[str, Any]:
+    """NeurComm training cost per env step and per agent-step as N grows (CACC)."""
+    sizes = (8, 32, 128) if quick else (8, 32, 128, 512)
+    out: dict[str, Any] = {"cacc_neurcomm": {}}
+    for B in (1, 16):
+        rows = []
+        for n in sizes:
+            upd = 3 if n >= 128 else 6
+            rate = statistics.median([training_rate(
+                "cacc_catchup", "neurcomm", B, upd, **{"env.n_vehicles": n})
+                for _ in range(2 if quick else 3)])
+            rows.append({"n_agents": n, "env_steps_per_s": rate,
+                         "us_per_env_step": 1e6 / rate, "us_per_agent_step": 1e6 / rate / n})
+        slope = float(np.polyfit(np.log([r["n_agents"] for r in rows]),
+                                 np.log([r["us_per_agent_step"] for r in rows]), 1)[0])
+        out["cacc_neurcomm"][f"B={B}"] = {"rows": rows, "loglog_slope_per_agent_step": slope}
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", default="benchmarks/results/training.json")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    res = {"training": run_training_suite(args.quick), "scaling": run_scaling_suite(args.quick)}
+    with open(args.out, "w") as fh:
+        json.dump(res, fh, indent=2)
+    print(json.dumps(res, indent=2)[:3000])
+
+
+if __name__ == "__main__":
+    main()
