@@ -172,6 +172,10 @@ def test_a_failing_point_is_reported_and_the_others_finish(tmp_path, capsys):
     rows = {r["seed"]: r for r in read_csv(tmp_path / "sweep_results.csv")}
     assert rows["1"]["status"] == "failed" and rows["1"]["error"]
     assert rows["0"]["status"] == "ok" and len(rows) == 2
+    report = tmp_path / "report.md"
+    assert main(["report", str(tmp_path), "--out", str(report)]) == 0
+    assert "- failed in the last sweep: cacc_catchup/ia2c/seed1: RunDirError" in \
+        report.read_text()
 
 
 def test_a_run_folder_with_another_config_is_a_failed_point(swept, tmp_path):
