@@ -507,3 +507,12 @@ def test_fix_reset_phase_uses_sumo_start_state():
     _, fixed, _ = _shown_first_step(True)
     assert fixed == [transition_state(s, p[-1]) for s, p in zip(start, phases)]
     assert fixed != faithful
+
+
+def test_speed_dev_readings():
+    """speedDev unset = SUMO >= 1.0 default (0.1); 0.0 = the paper's SUMO 0.32 reading."""
+    from netmarl.envs.atsc.grid import grid_routes_xml
+
+    assert "speedDev" not in grid_routes_xml(GridGeometry(), 1100, 925, None)
+    assert 'speedDev="0"' in grid_routes_xml(GridGeometry(), 1100, 925, 0.0)
+    assert 'speedDev="0.1"' in monaco.monaco_routes_xml(325)
