@@ -16,6 +16,7 @@ the repeated layout in one matrix product:
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,10 +110,17 @@ class _Index:
         return tuple(self.ids)
 
 
-def _assemble(agent_ids, phases, links, dedupe, wave_lanes, wave_scale, wave_domain,
-              reward_domain, reward_cap) -> Layout:
-    """Build the weight matrices; ``wave_lanes(n, lane)`` lists the lanes summed for an entry
-    (first the link lane), ``wave_scale(n, lane)`` the entry's divisor (1 or its capacity)."""
+def _assemble(agent_ids: Sequence[str], phases: Sequence[Sequence[str]],
+              links: Sequence[tuple[str, ...]], dedupe: bool,
+              wave_lanes: Callable[[int, str], tuple[str, ...]],
+              wave_scale: Callable[[int, str], float], wave_domain: str, reward_domain: str,
+              reward_cap: float) -> Layout:
+    """Build the weight matrices of a :class:`Layout`.
+
+    ``wave_lanes(n, lane)`` lists the lanes summed into an entry of agent ``n`` whose link lane
+    is ``lane`` (the link lane first), ``wave_scale(n, lane)`` is the entry's divisor (1, or its
+    capacity in vehicles). The reward and the wait state read the link lane (grid: its detector).
+    """
     entries = tuple(_entries(lk, dedupe) for lk in links)
     N, S = len(agent_ids), max(len(e) for e in entries)
     w_idx, r_idx, q_idx = _Index(), _Index(), _Index()
