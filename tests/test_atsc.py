@@ -516,3 +516,15 @@ def test_speed_dev_readings():
     assert "speedDev" not in grid_routes_xml(GridGeometry(), 1100, 925, None)
     assert 'speedDev="0"' in grid_routes_xml(GridGeometry(), 1100, 925, 0.0)
     assert 'speedDev="0.1"' in monaco.monaco_routes_xml(325)
+
+
+def test_concurrent_grid_builds_agree(tmp_path):
+    """Racing builders (as parallel runs would) end with one complete cached network."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    geo = GridGeometry(2, 2)
+    with ThreadPoolExecutor(3) as pool:
+        folders = list(pool.map(lambda _: build_grid_network(geo, tmp_path, 86400.0), range(3)))
+    assert len(set(folders)) == 1 and (folders[0] / "exp.net.xml").exists()
+    assert [p.name for p in tmp_path.iterdir()] == [folders[0].name]  # no leftover temp folders
+    assert len(read_net(folders[0] / "exp.net.xml").tl_links) == 4
