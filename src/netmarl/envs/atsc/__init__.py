@@ -1,5 +1,21 @@
 """ATSC Grid and ATSC Monaco on Eclipse SUMO (issue 4; env_spec sections 1-3).
 
+* ``atsc_grid``: an ``n_rows x n_cols`` grid (default 5 x 5, ``nt1..nt25``) written by
+  :mod:`.grid` and compiled by the wheel's ``netconvert`` into a cache; 12 links and 5 phases per
+  node; E2 detectors read through the API only; wave / 5 clipped to [0, 2]; queue reward.
+* ``atsc_monaco``: the packaged MoST crop (GPL-3.0, see ``netmarl/data/monaco``); 28 signals with
+  the reference's phase sets, extended lanes, capacities and directed neighbour lists
+  (:mod:`.monaco`); reward ``-sum min(halting, 10)``.
+
+Faithful by default, fixed on request (env_spec 9): ``dedupe_lanes`` (9.1), ``fix_reset_phase``
+(9.10), ``speed_dev`` (SUMO 0.32 vs >= 1.0 default, 10). The reference's reward / metric
+definitions (9.2, 9.3) are kept as they are.
+
+Simulation: libsumo in-process for B = 1, one worker interpreter per copy for B > 1
+(:mod:`.workers`); ``backend="traci"`` (also for ``gui=True``). One SUMO per copy, reloaded for
+every episode. In test mode ``record_metrics=True`` records the paper's per-second traffic rows
+and per-trip rows (``env.pop_records()``). Controllers: :mod:`.controllers`.
+
 SUMO (libsumo / TraCI) is imported only when an environment is built.
 
 Example:
