@@ -347,6 +347,7 @@ def test_killed_worker_gives_clear_error_and_no_leftovers(cache):
     env.close()
     time.sleep(0.2)
     assert not any(_alive(p) for p in pids)
+    assert not os.path.exists(env._folder)  # the killed worker's files are gone too
 
 
 def test_grid_size_parameter(cache):

@@ -7,6 +7,8 @@ Shapes: ``B = num_envs``; ``N`` agents (25 grid, 28 Monaco); ``S_max`` the padde
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from collections.abc import Sequence
 from typing import Any
 
@@ -85,8 +87,11 @@ class ATSCEnv(BatchedEnv):
             episode_steps=cfg.episode_steps, simulator="sumo", obs_low=0.0, obs_high=high,
             extras={"phases": lay.phases, "links": lay.links, "backend": cfg.backend})
         record = cfg.record_metrics and mode == "test"
+        # one folder for every copy's route / tripinfo files, removed on close even when a
+        # worker was killed before it could clean up
+        self._folder = tempfile.mkdtemp(prefix="netmarl-atsc-", dir=cfg.work_dir)
         kwargs = [dict(cfg=cfg, layout=lay, files=files, routes_xml=routes, copy_index=b,
-                       record=record) for b in range(num_envs)]
+                       record=record, folder_root=self._folder) for b in range(num_envs)]
         in_process = cfg.in_process
         if in_process is None:
             in_process = num_envs == 1 and not (cfg.backend == "libsumo" and _Handle.libsumo_busy())
@@ -94,7 +99,11 @@ class ATSCEnv(BatchedEnv):
             raise ValueError("in_process=True supports num_envs=1 only (libsumo runs one "
                              "simulation per process)")
         pool = LocalCopies if in_process else WorkerPool
-        self._copies = pool(kwargs, timeout=cfg.worker_timeout)
+        try:
+            self._copies = pool(kwargs, timeout=cfg.worker_timeout)
+        except BaseException:
+            shutil.rmtree(self._folder, ignore_errors=True)
+            raise
         self._t = np.zeros(num_envs, dtype=np.int64)
         self._done = np.ones(num_envs, dtype=bool)
         self._seeds = np.zeros(num_envs, dtype=np.int64)
@@ -203,9 +212,12 @@ class ATSCEnv(BatchedEnv):
 
     def close(self) -> None:
         """Stop every simulation and worker (safe to call twice)."""
-        if not self._closed:
+        if not getattr(self, "_closed", True):  # absent: __init__ failed before the copies
             self._closed = True
-            self._copies.close()
+            try:
+                self._copies.close()
+            finally:
+                shutil.rmtree(self._folder, ignore_errors=True)
 
     def _check_open(self) -> None:
         if self._closed:

@@ -152,14 +152,15 @@ class SumoCopy:
         routes_xml: the episode's route-file text (deterministic demand, env_spec 2.4 / 3.2).
         copy_index: ``b``, written into recorded rows.
         record: record per-second traffic rows and per-trip rows.
+        folder_root: where the copy's temporary folder goes (None: ``cfg.work_dir``).
     """
 
     def __init__(self, cfg: ATSCConfig, layout: Layout, files: CopyFiles, routes_xml: str,
-                 copy_index: int = 0, record: bool = False):
+                 copy_index: int = 0, record: bool = False, folder_root: str | None = None):
         self.cfg, self.layout, self.files = cfg, layout, files
         self.routes_xml, self.copy_index, self.record = routes_xml, copy_index, record
-        self.folder = Path(tempfile.mkdtemp(prefix=f"netmarl-atsc{copy_index}-",
-                                            dir=cfg.work_dir))
+        self.folder = Path(tempfile.mkdtemp(prefix=f"copy{copy_index}-",
+                                            dir=folder_root or cfg.work_dir))
         self.handle = _Handle(cfg.backend, cfg.gui, err_file=str(self.folder / "sumo.err"))
         self.transitions = [transition_table(p) for p in layout.phases]
         N, S = layout.n_agents, max(layout.obs_sizes)
