@@ -169,6 +169,7 @@ class SumoCopy:
         self.shown: list[str | None] = [None] * N
         self.time, self.seed, self.episode_open = 0, 0, False
         self.last_obs, self.last_halting = self.zero_obs, np.zeros(len(layout.reward_ids))
+        self.last_wave_sum = 0.0
         self.traffic: list[dict[str, Any]] = []
         self.wait = cfg.state == "wave_wait"
         self.vehicle_vars = sorted(({SPEED, WAITING_TIME} if record else set())
@@ -230,7 +231,7 @@ class SumoCopy:
             tls = self.handle.api.trafficlight
             self.start_states = [tls.getRedYellowGreenState(n) for n in self.layout.agent_ids]
         self.shown = [None] * self.layout.n_agents
-        self.last_obs = self.zero_obs
+        self.last_obs, self.last_wave_sum = self.zero_obs, 0.0
         self.last_halting = np.zeros(len(self.layout.reward_ids))
         return self.zero_obs
 
@@ -298,6 +299,7 @@ class SumoCopy:
         halting = np.array([rew_res[i][HALTING] for i in lay.reward_ids], dtype=np.float64)
         self.last_halting = halting
         reward = -(np.minimum(halting, lay.reward_cap) @ lay.reward_weight)  # [N]
+        self.last_wave_sum = float(obs.sum())
         if self.wait:
             obs = self._with_wait(obs, rew_res)
         self.last_obs = obs.astype(np.float32)
@@ -384,7 +386,7 @@ class SumoCopy:
         n_entries = float(sum(lay.obs_sizes))
         return {"sim_time": float(self.time), "vehicles": float(vehicles),
                 "queue": float(per_link.sum() / n_entries),
-                "wave": float(self.last_obs.sum() / n_entries)}
+                "wave": self.last_wave_sum / n_entries}
 
     def close(self) -> None:
         try:
