@@ -52,15 +52,28 @@ def _overrides(pairs: Sequence[str]) -> dict[str, object]:
     return out
 
 
+def _plain_path(flag: str, text: str) -> Path:
+    """``text`` as a path with no ``..`` component (issue 7: no escaping a folder via ``..``).
+
+    Raises:
+        ValueError: naming the flag, if ``text`` is empty or has a ``..`` component.
+    """
+    path = Path(text)
+    if not text.strip() or ".." in path.parts:
+        raise ValueError(f"{flag} {text!r}: give a plain folder path without '..' components")
+    return path
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from netmarl.train import default_run_dir, resolve_config, train
 
+    run_dir = _plain_path("--run-dir", args.run_dir) if args.run_dir is not None else None
     overrides = _overrides(args.set)
     for flag, key in ((args.steps, "total_steps"), (args.seed, "seed"), (args.envs, "num_envs")):
         if flag is not None:
             overrides[key] = flag
     cfg = resolve_config(args.scenario, args.algo, overrides)
-    run_dir = args.run_dir or default_run_dir(cfg, args.root)
+    run_dir = run_dir or default_run_dir(cfg, _plain_path("--root", args.root))
     path = train(cfg, run_dir, fresh=args.fresh, progress=not args.no_progress)
     print(f"run folder: {path}")
     return 0

@@ -65,6 +65,7 @@ CHECKPOINT_RE = re.compile(r"^ckpt_(\d{10})\.pt$")
 _TMP_PREFIX = ".tmp-"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 _REFUSED_RE = re.compile(r"WeightsUnpickler error: (.*?)(?: was not an allowed|\.?\n|$)")
+_BLOCKED_RE = re.compile(r"unsupported GLOBAL (\S+)")  # torch >= 2.6 wording for blocked modules
 _STATE_SCALARS = (bool, int, float, str, bytes, type(None), torch.Tensor, torch.Size)
 
 
@@ -245,7 +246,13 @@ def _load_file(path: Path) -> dict[str, Any]:
         state = torch.load(path, weights_only=True, map_location="cpu")
     except pickle.UnpicklingError as err:
         found = _REFUSED_RE.search(str(err))
-        what = found.group(1) if found else _first_line(err)
+        what = found.group(1).strip() if found else ""
+        blocked = _BLOCKED_RE.search(str(err))
+        what = what or (f"GLOBAL {blocked.group(1)}" if blocked else "")
+        if not what:  # garbage bytes (e.g. "Unsupported operand"), not a refused object
+            raise CheckpointError(
+                f"checkpoint {path} is corrupted: not a readable torch checkpoint"
+            ) from None
         raise CheckpointError(
             f"checkpoint {path} holds objects that weights_only loading refuses ({what})"
         ) from None

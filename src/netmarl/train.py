@@ -8,6 +8,7 @@ update, log the episodes that ended, checkpoint every ``checkpoint_every`` updat
 from __future__ import annotations
 
 import copy
+import sys
 import time
 from collections.abc import Mapping
 from importlib import resources
@@ -123,7 +124,28 @@ def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None
 
     build(protocol_class(algo).Options, cfg.protocol, where=f"protocol ({algo})")
     env_config(scenario, **cfg.env)
+    _check_written_paths(cfg.env)
     return cfg
+
+
+#: env keys naming folders the environment writes into (ATSC network cache, SUMO temp files)
+WRITTEN_PATH_KEYS = ("cache_dir", "work_dir")
+
+
+def _check_written_paths(env: Mapping[str, Any]) -> None:
+    """Refuse ``..`` components in the folders an environment writes into (issue 7, item 5).
+
+    An absolute path is the user's explicit choice and is allowed; what is refused is a path that
+    climbs out of where it appears to point (``runs/../../etc``).
+
+    Raises:
+        ConfigError: naming the key and the value.
+    """
+    for key in WRITTEN_PATH_KEYS:
+        value = env.get(key)
+        if isinstance(value, str) and ".." in Path(value).parts:
+            raise ConfigError(f"env.{key}={value!r}: a folder that is written into may not "
+                              "contain '..' components")
 
 
 def _to_tensors(value: Any) -> Any:
@@ -373,7 +395,8 @@ def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
     if loaded is None:
         return False
     for path, reason in loaded.skipped:
-        print(f"netmarl train: skipped unreadable checkpoint {path.name}: {reason}")
+        print(f"netmarl train: note: skipped unreadable checkpoint {path.name}: {reason}",
+              file=sys.stderr)
     trainer.load_state_dict(loaded.state)
     return True
 

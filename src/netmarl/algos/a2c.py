@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 import torch
-from pydantic import Field
+from pydantic import ConfigDict, Field
 
 from netmarl.algos.policy import Evaluated, NetworkedPolicy, State
 from netmarl.config import StrictModel
@@ -27,7 +27,13 @@ class NumericalError(RuntimeError):
 
 
 class A2CConfig(StrictModel):
-    """Hyper-parameters of the A2C learner (defaults: the reference CACC NeurComm config)."""
+    """Hyper-parameters of the A2C learner (defaults: the reference CACC NeurComm config).
+
+    Every number must be finite (``--set a2c.lr=.inf`` is a config error, issue 7); in
+    particular ``reward_norm > 0``, so reward normalisation never divides by zero.
+    """
+
+    model_config = ConfigDict(allow_inf_nan=False)  # merged with StrictModel's settings
 
     batch_size: int = Field(60, ge=1, description="T_B: control steps per update")
     gamma: float = Field(0.99, ge=0, le=1)
@@ -160,12 +166,43 @@ class A2CLearner:
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
         if not math.isfinite(float(grad_norm)):
-            raise NumericalError(f"gradient norm is {float(grad_norm)} at env step {step}")
+            raise NumericalError(f"gradient norm is {float(grad_norm)} at env step {step}"
+                                 f"{self._first_bad_gradient()}")
         self.optimizer.step()
         self.policy.protocol.after_update(self.policy)
+        self.check_parameters(step)
         logs.update({k: float(v.detach()) for k, v in terms.items()}, grad_norm=float(grad_norm),
                     loss=float(loss.detach()))
         return logs
+
+    def _first_bad_gradient(self) -> str:
+        """`` (first in <name>)`` for the first parameter with a non-finite gradient, or ``""``."""
+        for name, p in self.policy.named_parameters():
+            if p.grad is not None and not bool(torch.isfinite(p.grad).all()):
+                return f" (first in {name})"
+        return ""
+
+    def check_parameters(self, step: int) -> None:
+        """Raise :class:`NumericalError` if the optimiser step left a non-finite parameter.
+
+        Finite loss terms and a finite gradient norm can still give an infinite parameter (a huge
+        learning rate overflows float32). The trainer checkpoints only after a successful
+        iteration, so raising here keeps the last checkpoint the last good one (issue 7).
+
+        Args:
+            step: env steps done, named in the message.
+        """
+        with torch.no_grad():
+            if all(bool(torch.isfinite(p).all()) for p in self.policy.parameters()):
+                return
+            for name, p in self.policy.named_parameters():
+                bad = ~torch.isfinite(p)
+                if not bad.any():
+                    continue
+                first = p[bad].flatten()[0].item()
+                raise NumericalError(
+                    f"parameter {name} has {int(bad.sum())} non-finite values (e.g. {first}) "
+                    f"after the update at env step {step}; the last checkpoint is kept")
 
     def recompute(self, batch: Batch) -> Evaluated:
         """Re-run the batch from its start state (all agents, all steps) with autograd."""

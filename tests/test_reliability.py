@@ -1,0 +1,518 @@
+"""Fault injection (issue 7): kill -9, numerical faults, bad input, safe files, resources, locks.
+
+Each test names the fault it injects; ``docs/reliability.md`` maps every fault to its test.
+Subprocess tests run the real ``python -m netmarl.cli`` so that a kill is a real ``SIGKILL``.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from netmarl.cli import main
+from netmarl.config import ConfigError, load_yaml
+from netmarl.runs import CheckpointError, RunDir, RunDirError
+from netmarl.train import Trainer, resolve_config, train
+
+#: a neurcomm CACC run of 60-step episodes, one update per 30 steps, a checkpoint every 2
+TINY = ["--scenario", "cacc_catchup", "--algo", "neurcomm", "--set", "checkpoint_every=2",
+        "--set", "env.episode_seconds=6", "--set", "env.done_granularity=30",
+        "--set", "a2c.batch_size=30", "--no-progress"]
+TINY_OVERRIDES = {"checkpoint_every": 2, "env.episode_seconds": 6.0,
+                  "env.done_granularity": 30, "a2c.batch_size": 30}
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+#: run the CLI with every os.fsync slowed down, so a checkpoint write lasts long enough to be
+#: killed in the middle (between its temp file appearing and the atomic rename)
+SLOW_FSYNC = ("import os, sys, time\n"
+              "_fsync = os.fsync\n"
+              "os.fsync = lambda fd: (time.sleep(0.3), _fsync(fd))[1]\n"
+              "from netmarl.cli import main\n"
+              "sys.exit(main(sys.argv[1:]))\n")
+
+
+def cli_command(*args: str, slow_fsync: bool = False) -> list[str]:
+    """``python -m netmarl.cli ARGS`` (optionally with the slow-fsync hook)."""
+    if slow_fsync:
+        return [sys.executable, "-c", SLOW_FSYNC, *args]
+    return [sys.executable, "-m", "netmarl.cli", *args]
+
+
+def spawn(cmd: list[str]) -> subprocess.Popen[str]:
+    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``netmarl ARGS`` in this process; returns (exit code, stdout, stderr)."""
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_line_error(code: int, err: str, *needles: str) -> None:
+    """Exit 2, exactly one line on stderr, no traceback, every needle in it."""
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.005) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(interval)
+
+
+def lock_holder(run: RunDir) -> int | None:
+    """The PID written into the run folder's lock file, if any."""
+    try:
+        text = run.lock_path.read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("pid="):
+            return int(line[4:])
+    return None
+
+
+def tiny_run(tmp_path: Path, name: str = "run", steps: int = 120, **extra: object) -> Path:
+    cfg = resolve_config("cacc_catchup", "neurcomm",
+                         {**TINY_OVERRIDES, "total_steps": steps, **extra})
+    return train(cfg, tmp_path / name, progress=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# 1. kill -9 at random moments, one of them inside a checkpoint write
+# ---------------------------------------------------------------------------------------------
+
+
+def check_checkpoints(run: RunDir, baseline: RunDir) -> None:
+    """Every listed checkpoint loads, is the step its name says, and equals the baseline's."""
+    for path in run.checkpoints():
+        state = run.load_checkpoint(path)
+        step = int(path.stem.split("_")[1])
+        assert state["counters"]["env_steps"] == step, path
+        reference = baseline.load_checkpoint(baseline.checkpoint_path(step))["policy"]
+        for key, value in state["policy"].items():
+            assert torch.equal(value, reference[key]), (path, key)
+
+
+def kill_at_random(cmd: list[str], run: RunDir, delay: float) -> int | None:
+    """Start ``cmd``, SIGKILL it ``delay`` s after it holds the run's lock; returns its rc if it
+    finished first, else None."""
+    proc = spawn(cmd)
+    try:
+        wait_for(lambda: lock_holder(run) == proc.pid or proc.poll() is not None, 120,
+                 "the trainer to take the lock")
+        time.sleep(delay)
+        if proc.poll() is not None:
+            return proc.returncode
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.communicate(timeout=60)
+    return None
+
+
+def kill_inside_checkpoint_write(cmd: list[str], run: RunDir) -> bool:
+    """Start ``cmd`` (slow fsync), SIGKILL it while a checkpoint temp file exists."""
+    def new_tmp_files() -> set[Path]:
+        return set(run.checkpoint_dir.glob(".tmp-*")) - stale
+
+    stale = set(run.checkpoint_dir.glob(".tmp-*"))  # left by an earlier kill
+    proc = spawn(cmd)
+    try:
+        # a write after the first checkpoint, so that the rerun resumes rather than restarts
+        wait_for(lambda: (bool(run.checkpoints()) and bool(new_tmp_files()))
+                 or proc.poll() is not None, 180, "a checkpoint write")
+        if proc.poll() is not None:
+            return False
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.communicate(timeout=60)
+    return bool(new_tmp_files())
+
+
+@pytest.mark.slow
+def test_kill_9_at_random_moments_resumes_to_the_uninterrupted_result(tmp_path):
+    args = ["train", *TINY, "--steps", "480", "--set", "keep_checkpoints=100"]
+    assert main([*args, "--run-dir", str(tmp_path / "base")]) == 0  # uninterrupted, in-process
+    baseline, run = RunDir(tmp_path / "base"), RunDir(tmp_path / "killed")
+    cmd = cli_command(*args, "--run-dir", str(run.path))
+
+    rng = random.Random(int(os.environ.get("NETMARL_KILL_SEED", "7")))
+    for delay in sorted(rng.uniform(0.0, 2.5) for _ in range(3)):
+        kill_at_random(cmd, run, delay)
+        check_checkpoints(run, baseline)
+    slow = cli_command(*args, "--run-dir", str(run.path), slow_fsync=True)
+    assert kill_inside_checkpoint_write(slow, run)  # a temp file was left mid-write ...
+    check_checkpoints(run, baseline)  # ... and is never listed, so never loaded
+    resumed_from = run.latest_checkpoint()
+    written_at = resumed_from.stat().st_mtime_ns
+
+    for _ in range(3):  # the same command again until it completes
+        proc = spawn(cmd)
+        _, err = proc.communicate(timeout=300)
+        if proc.returncode == 0:
+            break
+    assert proc.returncode == 0, err
+    assert resumed_from.stat().st_mtime_ns == written_at  # resumed from it, not started over
+    assert not list(run.checkpoint_dir.glob(".tmp-*"))  # leftovers of the torn write removed
+    check_checkpoints(run, baseline)
+    assert run.latest_checkpoint() == run.checkpoint_path(480)  # compared by check_checkpoints
+    rows = run.train_csv.read_text().splitlines()
+    rows_base = baseline.train_csv.read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == [str(k) for k in range(1, len(rows_base))]
+    assert [r.split(",")[:8] for r in rows] == [r.split(",")[:8] for r in rows_base]
+
+
+# ---------------------------------------------------------------------------------------------
+# 2. numerical faults
+# ---------------------------------------------------------------------------------------------
+
+
+def assert_last_checkpoint_finite(path: Path) -> None:
+    state = RunDir(path).load_checkpoint()
+    assert all(torch.isfinite(v).all() for v in state["policy"].values())
+
+
+def test_inf_parameters_from_a_huge_learning_rate_stop_with_the_parameter_named(tmp_path,
+                                                                              capsys):
+    # lr 3e38 is a finite float32, but one RMSprop step overflows the weights to +-inf
+    # while the loss and the clipped gradient of that step are finite.
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "600",
+                           "--run-dir", str(tmp_path / "r"), "--set", "a2c.lr=3e38")
+    assert_one_line_error(code, err, "parameter", "non-finite", "env step 30")
+    assert RunDir(tmp_path / "r").latest_checkpoint() is None  # nothing bad was written
+
+
+def test_nan_parameter_after_an_update_keeps_the_last_good_checkpoint(tmp_path, capsys,
+                                                                      monkeypatch):
+    real_step = torch.optim.RMSprop.step
+    calls = {"n": 0}
+
+    def poisoned_step(self, *args, **kwargs):
+        out = real_step(self, *args, **kwargs)
+        calls["n"] += 1
+        if calls["n"] == 5:  # after checkpoints at updates 2 and 4
+            self.param_groups[0]["params"][0].data.view(-1)[0] = float("nan")
+        return out
+
+    monkeypatch.setattr(torch.optim.RMSprop, "step", poisoned_step)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "600",
+                           "--run-dir", str(tmp_path / "r"))
+    assert_one_line_error(code, err, "parameter", "nan", "env step 150")
+    run = RunDir(tmp_path / "r")
+    assert run.latest_checkpoint() == run.checkpoint_path(120)
+    assert_last_checkpoint_finite(run.path)
+
+
+def test_nan_rewards_stop_with_the_loss_term_and_step_named(tmp_path, capsys, monkeypatch):
+    from netmarl.envs.cacc import CACCEnv
+
+    real_step = CACCEnv.step
+    calls = {"n": 0}
+
+    def nan_reward_step(self, actions):
+        obs, reward, done, info = real_step(self, actions)
+        calls["n"] += 1
+        return obs, reward * np.nan if calls["n"] > 100 else reward, done, info
+
+    monkeypatch.setattr(CACCEnv, "step", nan_reward_step)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "600",
+                           "--run-dir", str(tmp_path / "r"))
+    assert_one_line_error(code, err, "_loss is nan at env step")  # the term and the step
+    assert_last_checkpoint_finite(tmp_path / "r")
+
+
+def test_inf_gradient_with_a_finite_loss_names_the_parameter():
+    from netmarl.algos.a2c import NumericalError
+
+    cfg = resolve_config("cacc_catchup", "neurcomm", {**TINY_OVERRIDES, "total_steps": 60})
+    trainer = Trainer(cfg)
+    name, param = next(iter(trainer.policy.named_parameters()))
+    param.register_hook(lambda grad: grad * float("inf"))
+    before = {k: v.clone() for k, v in trainer.policy.state_dict().items()}
+    with pytest.raises(NumericalError, match=rf"gradient norm is (inf|nan) at env step 30 "
+                                             rf"\(first in {name}\)"):
+        trainer.iteration()
+    for key, value in trainer.policy.state_dict().items():  # raised before the optimiser step
+        assert torch.equal(value, before[key]), key
+    trainer.close()
+
+
+@pytest.mark.parametrize("value", ["0", ".inf", ".nan", "-1"])
+def test_reward_norm_that_could_divide_by_zero_is_a_config_error(value, tmp_path, capsys):
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60",
+                           "--run-dir", str(tmp_path / "r"), "--set", f"a2c.reward_norm={value}")
+    assert_one_line_error(code, err, "a2c.reward_norm")
+
+
+# ---------------------------------------------------------------------------------------------
+# 3. bad input: one line on stderr, exit 2, no traceback
+# ---------------------------------------------------------------------------------------------
+
+
+def test_run_folder_with_a_different_config(tmp_path, capsys):
+    tiny_run(tmp_path)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120",
+                           "--run-dir", str(tmp_path / "run"), "--set", "a2c.lr=0.01")
+    assert_one_line_error(code, err, "config does not match", "a2c.lr")
+
+
+def test_corrupted_newest_checkpoint_is_skipped_with_a_note(tmp_path, capsys):
+    path = tiny_run(tmp_path, steps=120)
+    run = RunDir(path)
+    newest = run.latest_checkpoint()
+    newest.write_bytes(b"garbage, not a checkpoint\n")
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "180", "--run-dir", str(path))
+    assert code == 0, err
+    assert f"skipped unreadable checkpoint {newest.name}" in err and "corrupted" in err
+    assert len(err.strip().splitlines()) == 1
+    state = run.load_checkpoint()
+    assert state["counters"]["env_steps"] == 180
+
+
+def test_all_checkpoints_corrupted_is_one_line(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=120))
+    for ckpt in run.checkpoints():
+        ckpt.write_bytes(ckpt.read_bytes()[:100])  # truncated
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "180", "--run-dir", str(run.path))
+    assert_one_line_error(code, err, "no checkpoint in", "loads")
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "1")
+    assert_one_line_error(code, err, "no checkpoint in", "loads")
+
+
+def test_evaluate_without_a_checkpoint(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    for ckpt in run.checkpoints():
+        ckpt.unlink()
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "1")
+    assert_one_line_error(code, err, "holds no checkpoint to evaluate")
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "1",
+                           "--checkpoint", str(tmp_path / "nope.pt"))
+    assert_one_line_error(code, err, "nope.pt", "does not exist")
+    code, _, err = run_cli(capsys, "evaluate", str(tmp_path / "not-a-run"))
+    assert_one_line_error(code, err, "is not a run folder")
+
+
+@pytest.mark.parametrize("content, needle", [
+    (None, "not found"),
+    ("<net><edge id='e'", "not a valid SUMO network file"),
+    ("<net><edge id='e'/></net>", "no signal links"),
+])
+def test_missing_or_invalid_monaco_net_file(content, needle, tmp_path, capsys):
+    net = tmp_path / "net.xml"
+    if content is not None:
+        net.write_text(content)
+    code, _, err = run_cli(capsys, "train", "--scenario", "atsc_monaco", "--algo", "ia2c",
+                           "--steps", "10", "--no-progress", "--run-dir", str(tmp_path / "r"),
+                           "--set", f"env.net_file={net}")
+    assert_one_line_error(code, err, needle, str(net))
+    assert not (tmp_path / "r" / "config.yaml").exists()  # failed before the run started
+
+
+def test_unwritable_run_folder(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60",
+                           "--run-dir", str(blocker / "run"))
+    assert_one_line_error(code, err, "cannot create run folder", "Not a directory")
+
+
+# ---------------------------------------------------------------------------------------------
+# 4. safe files: nothing executes code from a file it reads; no ``..`` escapes
+# ---------------------------------------------------------------------------------------------
+
+
+class _Bomb:
+    """Unpickling this runs ``touch <marker>``; weights_only loading must refuse it."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_pickle_bomb_checkpoint_is_refused_and_never_runs(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    marker = tmp_path / "pwned"
+    bomb = run.checkpoint_path(10_000)
+    torch.save({"policy": _Bomb(marker)}, bomb)
+    with pytest.raises(CheckpointError, match="refuses"):
+        run.load_checkpoint(bomb)
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "1",
+                           "--checkpoint", str(bomb))
+    assert_one_line_error(code, err, "weights_only loading refuses")
+    for ckpt in run.checkpoints():  # only bombs left: resume refuses them all
+        torch.save({"policy": _Bomb(marker)}, ckpt)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120", "--run-dir", str(run.path))
+    assert code == 2 and "no checkpoint in" in err
+    assert not marker.exists()
+
+
+def test_yaml_with_python_tags_is_refused_and_never_runs(tmp_path, capsys):
+    marker = tmp_path / "pwned"
+    payload = f"!!python/object/apply:os.system ['touch {marker}']\n"
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    run.config_path.write_text(payload)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60", "--run-dir", str(run.path))
+    assert_one_line_error(code, err, "malformed YAML", "python/object/apply")
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "1")
+    assert_one_line_error(code, err, "malformed YAML")
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text("grid:\n  seed: " + payload)
+    with pytest.raises(ConfigError, match="malformed YAML"):
+        load_yaml(str(sweep))
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60",
+                           "--run-dir", str(tmp_path / "r2"), "--set", "a2c.lr=" + payload.strip())
+    assert_one_line_error(code, err, "a2c.lr")
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("flag, value", [("--run-dir", "runs/../../escape"),
+                                         ("--root", "../escape"), ("--run-dir", "")])
+def test_cli_accepts_only_plain_run_paths(flag, value, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60", flag, value)
+    assert_one_line_error(code, err, flag, "'..'")
+    assert not (tmp_path.parent / "escape").exists()
+
+
+def test_run_dir_refuses_escapes_from_its_root(tmp_path):
+    root = tmp_path / "runs"
+    (tmp_path / "outside").mkdir()
+    with pytest.raises(RunDirError, match="outside the run root"):
+        RunDir("../outside", root=root)
+    (root).mkdir()
+    (root / "link").symlink_to(tmp_path / "outside")
+    with pytest.raises(RunDirError, match="outside the run root"):
+        RunDir("link/seed0", root=root)
+    with pytest.raises(RunDirError, match="plain folder name"):
+        RunDir.standard(root, "..", "ia2c", 0)
+    assert RunDir("cacc/ia2c/seed0", root=root).path == (root / "cacc/ia2c/seed0").resolve()
+
+
+@pytest.mark.parametrize("key", ["cache_dir", "work_dir"])
+def test_env_folders_that_are_written_refuse_dotdot(key):
+    with pytest.raises(ConfigError, match=f"env.{key}"):
+        resolve_config("atsc_grid", "ia2c", {f"env.{key}": "cache/../../etc"})
+    resolve_config("atsc_grid", "ia2c", {f"env.{key}": "/tmp/netmarl-cache"})  # absolute: ok
+
+
+# ---------------------------------------------------------------------------------------------
+# 5. resources: no file-descriptor or child-process leak
+# ---------------------------------------------------------------------------------------------
+
+
+def open_fds() -> list[str]:
+    """Targets of this process's open file descriptors."""
+    out = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            out.append(os.readlink(f"/proc/self/fd/{fd}"))
+        except OSError:  # the fd of the listing itself
+            continue
+    return sorted(out)
+
+
+def child_pids() -> set[int]:
+    """Live (non-zombie) children of this process, from ``/proc``."""
+    kids: set[int] = set()
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            kids.update(int(p) for p in (task / "children").read_text().split())
+        except OSError:
+            continue
+    return kids
+
+
+@pytest.mark.slow
+def test_no_fd_or_process_leak_across_cacc_runs(tmp_path):
+    # each run: Trainer create/close, lock, CSV, TensorBoard, test-episode envs, checkpoints
+    tiny_run(tmp_path, "warmup", steps=60, log_test_episodes=True)  # lazy imports open files
+    fds, kids = open_fds(), child_pids()
+    for k in range(20):
+        tiny_run(tmp_path, f"r{k}", steps=60, num_envs=2, log_test_episodes=True)
+    assert open_fds() == fds
+    assert child_pids() == kids
+
+
+@pytest.mark.slow
+def test_no_fd_or_process_leak_across_atsc_worker_envs():
+    from netmarl.envs import make
+
+    try:
+        env = make("atsc_grid", num_envs=2, episode_seconds=100)
+        env.reset(seed=1)
+        env.close()
+    except Exception as err:  # noqa: BLE001 - any SUMO start-up failure means: cannot test here
+        pytest.skip(f"SUMO environments cannot be created on this machine: {err}")
+    fds, kids = open_fds(), child_pids()
+    for cycle in range(5):
+        env = make("atsc_grid", num_envs=2, episode_seconds=100)
+        env.reset(seed=cycle)
+        for _ in range(3):
+            env.step(np.zeros((2, env.spec.n_agents), dtype=np.int64))
+        env.close()
+    wait_for(lambda: child_pids() == kids, 10, "worker processes to exit", interval=0.05)
+    assert open_fds() == fds
+
+
+@pytest.mark.slow
+def test_dead_sumo_worker_is_a_clear_error_not_a_hang():
+    from netmarl.envs import make
+    from netmarl.envs.atsc.workers import WorkerError
+
+    before = child_pids()
+    try:
+        env = make("atsc_grid", num_envs=2, episode_seconds=100, worker_timeout=30)
+        env.reset(seed=3)
+    except Exception as err:  # noqa: BLE001 - any SUMO start-up failure means: cannot test here
+        pytest.skip(f"SUMO environments cannot be created on this machine: {err}")
+    workers = sorted(child_pids() - before)
+    assert len(workers) == 2
+    os.kill(workers[1], signal.SIGKILL)  # libsumo runs inside the worker: SUMO dies with it
+    actions = np.zeros((2, env.spec.n_agents), dtype=np.int64)
+    t0 = time.monotonic()
+    with pytest.raises(WorkerError, match=r"worker 1 \(episode seed \d+\).*died"):
+        env.step(actions)
+    assert time.monotonic() - t0 < 10  # noticed at once, not after the 30 s timeout
+    env.close()
+    wait_for(lambda: child_pids() == before, 10, "the other worker to be stopped", interval=0.05)
+
+
+# ---------------------------------------------------------------------------------------------
+# 6. concurrency: one trainer per run folder
+# ---------------------------------------------------------------------------------------------
+
+
+def test_second_trainer_on_the_same_run_folder_refuses(tmp_path):
+    run = RunDir(tmp_path / "r")
+    cmd = cli_command("train", *TINY, "--steps", "1000000", "--run-dir", str(run.path))
+    first = spawn(cmd)
+    try:
+        wait_for(lambda: lock_holder(run) == first.pid, 120, "the first trainer's lock")
+        second = spawn(cmd)
+        _, err = second.communicate(timeout=120)
+        assert_one_line_error(second.returncode, err, f"in use by PID {first.pid}",
+                              str(run.path))
+        assert first.poll() is None  # the first one trains on, undisturbed
+    finally:
+        first.kill()
+        first.communicate(timeout=60)
