@@ -88,7 +88,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
         seeds = seeds[: args.episodes] if args.seeds else [2000 + 10 * k
                                                             for k in range(args.episodes)]
-    summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint)
+    if args.controller:
+        from netmarl.baselines import evaluate_controller
+
+        if not args.scenario or args.run_dir:
+            raise ValueError("--controller needs --scenario and no RUN_DIR")
+        summary = evaluate_controller(args.scenario, args.controller, args.root, seeds,
+                                      num_envs=args.envs, env_overrides=_overrides(args.set))
+        args.run_dir = str(Path(args.root) / args.scenario / args.controller / "seed0")
+    elif not args.run_dir:
+        raise ValueError("give a RUN_DIR, or --controller with --scenario")
+    else:
+        summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint)
     extra = "".join(f", {k} {summary[k]:.2f}" for k in
                     ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
     print(f"{summary['scenario']} {summary['algo']}: mean reward per step "
@@ -126,11 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--fresh", action="store_true", help="wipe the run folder and start over")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev = sub.add_parser("evaluate", help="evaluate a trained run on held-out seeds")
-    ev.add_argument("run_dir", help="a run folder written by `netmarl train`")
+    ev.add_argument("run_dir", nargs="?", help="a run folder written by `netmarl train`")
     ev.add_argument("--episodes", type=int, help="number of episodes (default 50)")
     ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
     ev.add_argument("--envs", type=int, help="copies evaluated together")
     ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
+    ev.add_argument("--controller", help="evaluate a non-learning baseline instead of a run: "
+                    "greedy, fixed_time (ATSC), ovm_0..ovm_3 (CACC constant OVM level)")
+    ev.add_argument("--scenario", help="scenario of --controller")
+    ev.add_argument("--root", default="runs", help="runs root for --controller results")
+    ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override for --controller, e.g. episode_seconds=900")
     try:  # sweep / plot / report live with the experiment tooling
         from netmarl.experiments.cli import register
     except ImportError:

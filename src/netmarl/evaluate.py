@@ -137,54 +137,74 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     """
     run, cfg, trained_steps, state = _load(Path(run_dir), checkpoint)
     is_cacc = cfg.scenario.startswith("cacc")
-    B = num_envs or (min(len(seeds), 64) if is_cacc else 1)
-    env_opts = dict(cfg.env)
-    if not is_cacc and record:
-        env_opts["record_metrics"] = True
-    env = make(cfg.scenario, num_envs=B, mode="test", **env_opts)
-    policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
-                          options=cfg.protocol, seed=cfg.seed)
-    policy.load_state_dict(state["policy"])
-    policy.eval()
+
+    def frozen_policy(env: Any) -> Any:
+        policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
+                              options=cfg.protocol, seed=cfg.seed)
+        policy.load_state_dict(state["policy"])
+        return policy.eval()
+
     generator = torch.Generator().manual_seed(0)  # the reference evaluates with torch seed 0
     t0 = time.perf_counter()
+    results, traffic, trips = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs,
+                                   record, generator)
+    meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
+            "trained_steps": trained_steps}
+    return write_evaluation(run.eval_dir, meta, cfg.env, results, traffic, trips,
+                            is_cacc and record, time.perf_counter() - t0)
+
+
+def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],
+         num_envs: int | None, record: bool, generator: torch.Generator | None = None
+         ) -> tuple[list[EpisodeResult], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Episodes of ``actor`` (a policy, a controller or a factory ``env -> controller``) on
+    ``seeds``, chunked over ``num_envs`` copies; returns results and ATSC traffic / trip rows."""
+    is_cacc = scenario.startswith("cacc")
+    B = num_envs or (min(len(seeds), 64) if is_cacc else 1)
+    opts = dict(env_overrides)
+    if not is_cacc and record:
+        opts["record_metrics"] = True
+    env = make(scenario, num_envs=B, mode="test", **opts)
     results, traffic, trips = [], [], []
     try:
+        if callable(actor) and not hasattr(actor, "act"):
+            actor = actor(env)
         for i in range(0, len(seeds), B):
             chunk = list(seeds[i:i + B])
-            chunk += [chunk[-1]] * (B - len(chunk))  # pad the last chunk, drop the extras
-            res = run_episodes(policy, env, chunk, greedy=is_cacc, generator=generator,
+            n_real = len(chunk)
+            chunk += [chunk[-1]] * (B - n_real)  # pad the last chunk, drop the extras
+            res = run_episodes(actor, env, chunk, greedy=is_cacc, generator=generator,
                                record=_cacc_frame if (is_cacc and record) else None)
-            results += res[: len(seeds) - i]
+            results += res[:n_real]
             if not is_cacc and record:
                 recs = env.pop_records()
-                keep = set(range(min(B, len(seeds) - i)))
-                traffic += [r for r in recs["traffic"] if r["copy"] in keep]
-                trips += [r for r in recs["trips"] if r["copy"] in keep]
+                traffic += [r for r in recs["traffic"] if r["copy"] < n_real]
+                trips += [r for r in recs["trips"] if r["copy"] < n_real]
     finally:
         env.close()
-    return _write(run, cfg, trained_steps, results, traffic, trips, is_cacc and record,
-                  time.perf_counter() - t0)
+    return results, traffic, trips
 
 
-def _write(run: Any, cfg: Any, trained_steps: int, results: list[EpisodeResult],
-           traffic: list[dict[str, Any]], trips: list[dict[str, Any]], cacc_traffic: bool,
-           wall_s: float) -> dict[str, Any]:
-    run.eval_dir.mkdir(parents=True, exist_ok=True)
-    write_rows(run.eval_dir / "episodes.csv", [
+def write_evaluation(eval_dir: Path, meta: dict[str, Any], env_overrides: dict[str, Any],
+                     results: list[EpisodeResult], traffic: list[dict[str, Any]],
+                     trips: list[dict[str, Any]], cacc_traffic: bool, wall_s: float
+                     ) -> dict[str, Any]:
+    """Write ``episodes.csv``, the traffic series and ``summary.json`` into ``eval_dir``."""
+    eval_dir.mkdir(parents=True, exist_ok=True)
+    scenario = meta["scenario"]
+    write_rows(eval_dir / "episodes.csv", [
         {"episode_seed": r.seed, "steps": r.steps, "mean_reward": r.mean_reward,
          "std_reward": r.std_reward, "collided": r.collided} for r in results])
     if cacc_traffic:
-        dt = make(cfg.scenario, **cfg.env).spec.control_interval
-        write_rows(run.eval_dir / "traffic.csv", _cacc_traffic_rows(results, dt))
+        dt = make(scenario, **env_overrides).spec.control_interval
+        write_rows(eval_dir / "traffic.csv", _cacc_traffic_rows(results, dt))
     if traffic:
-        write_rows(run.eval_dir / "traffic.csv", traffic)
+        write_rows(eval_dir / "traffic.csv", traffic)
     if trips:
-        write_rows(run.eval_dir / "trip.csv", trips)
+        write_rows(eval_dir / "trip.csv", trips)
     means = np.array([r.mean_reward for r in results])
     summary = {
-        "scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
-        "trained_steps": trained_steps, "episodes": len(results),
+        **meta, "episodes": len(results),
         "eval_seeds": [r.seed for r in results],
         "mean_reward": float(means.mean()), "std_reward": float(means.std()),
         "collisions": int(sum(r.collided for r in results)),
@@ -192,7 +212,7 @@ def _write(run: Any, cfg: Any, trained_steps: int, results: list[EpisodeResult],
         "wall_s": round(wall_s, 2),
         "versions": _versions(),
     }
-    (run.eval_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (eval_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 

@@ -7,6 +7,7 @@ Used by evaluation (algo_spec 4.2) and by the trainer's per-episode deterministi
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Protocol
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,8 @@ import torch
 from netmarl.algos.policy import NetworkedPolicy
 from netmarl.envs.base import BatchedEnv, EnvSpec
 
-__all__ = ["EpisodeResult", "run_episodes", "uniform_fingerprints"]
+__all__ = ["EpisodeResult", "Controller", "PolicyController", "run_episodes",
+           "uniform_fingerprints"]
 
 
 def uniform_fingerprints(spec: EnvSpec, num_envs: int) -> torch.Tensor:
@@ -37,39 +39,77 @@ class EpisodeResult:
     series: dict[str, np.ndarray] = field(default_factory=dict)  # per-step recordings [T+1, ...]
 
 
-def run_episodes(policy: NetworkedPolicy, env: BatchedEnv, seeds: Sequence[int], greedy: bool,
-                 generator: torch.Generator | None = None,
+class Controller(Protocol):
+    """A non-learning controller: ``act(obs [B, N, S_max]) -> actions [B, N]``."""
+
+    def reset(self) -> None: ...
+
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+class PolicyController:
+    """A trained policy behind the :class:`Controller` interface: keeps each copy's LSTM state
+    and fingerprints, and restarts them where an episode ends."""
+
+    def __init__(self, policy: NetworkedPolicy, spec: EnvSpec, num_envs: int, greedy: bool,
+                 generator: torch.Generator | None = None):
+        self.policy, self.greedy, self.generator = policy, greedy, generator
+        self.uniform = uniform_fingerprints(spec, num_envs)  # [B, N, A]
+        self.reset()
+
+    def reset(self) -> None:
+        B = self.uniform.shape[0]
+        self.state = self.policy.initial_state(B)
+        self.fp = self.uniform.clone()
+        self.first = torch.ones(B, dtype=torch.bool)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        out = self.policy.act(torch.from_numpy(obs), self.fp, self.first, self.state,
+                              self.generator, greedy=self.greedy)
+        self.state, self.fp = out.state, out.probs
+        self.first = torch.zeros_like(self.first)
+        return out.actions.numpy()
+
+    def episodes_ended(self, done: np.ndarray) -> None:
+        """Copies in ``done [B]`` start new episodes at the next step."""
+        self.first = torch.from_numpy(done.copy())
+        self.fp = torch.where(self.first[:, None, None], self.uniform, self.fp)
+
+
+def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Sequence[int],
+                 greedy: bool = True, generator: torch.Generator | None = None,
                  record: Callable[[BatchedEnv], dict[str, np.ndarray]] | None = None
                  ) -> list[EpisodeResult]:
     """Run one episode per copy with the given seeds (``len(seeds) == env.num_envs``).
 
-    Copies that finish early keep being stepped (auto-reset) but only their first episode is
-    kept. ``record(env)``, if given, is called at the start and after every step and its arrays
-    (each ``[B, ...]``) are stacked per copy into ``EpisodeResult.series``.
+    ``actor`` is a trained policy (arg-max actions if ``greedy``, else sampled with
+    ``generator``) or a :class:`Controller`. Copies that finish early keep being stepped
+    (auto-reset) but only their first episode is kept. ``record(env)``, if given, is called at
+    the start and after every step and its arrays (each ``[B, ...]``) are stacked per copy into
+    ``EpisodeResult.series``.
     """
     B = env.num_envs
     if len(seeds) != B:
         raise ValueError(f"run_episodes needs {B} seeds, got {len(seeds)}")
-    obs = torch.from_numpy(env.reset(seed=list(seeds)))
-    fp = uniform_fingerprints(env.spec, B)
-    first = torch.ones(B, dtype=torch.bool)
-    state = policy.initial_state(B)
+    if isinstance(actor, NetworkedPolicy):
+        actor = PolicyController(actor, env.spec, B, greedy, generator)
+    actor.reset()
+    obs = env.reset(seed=list(seeds))
     rewards: list[np.ndarray] = []
     finished = np.zeros(B, dtype=bool)
     length = np.zeros(B, dtype=np.int64)
     collided = np.zeros(B, dtype=bool)
     frames = [record(env)] if record else []
     while not finished.all():
-        out = policy.act(obs, fp, first, state, generator, greedy=greedy)
-        obs_np, _, done, info = env.step(out.actions.numpy())
+        obs, _, done, info = env.step(actor.act(obs))
         rewards.append(np.where(finished, np.nan, info["global_reward"]))
         length += ~finished
         collided |= ~finished & info.get("collided", np.zeros(B, dtype=bool))
         if record:
             frames.append(record(env) if not done.any() else _final_frame(record, env, done))
         finished |= done
-        obs, first, state = torch.from_numpy(obs_np), torch.from_numpy(done), out.state
-        fp = torch.where(first[:, None, None], uniform_fingerprints(env.spec, B), out.probs)
+        if done.any() and hasattr(actor, "episodes_ended"):
+            actor.episodes_ended(done)
     r = np.stack(rewards)  # [T_max, B], NaN after each copy's end
     return [EpisodeResult(int(seeds[b]), int(length[b]), float(np.nanmean(r[:, b])),
                           float(np.nanstd(r[:, b])), bool(collided[b]),

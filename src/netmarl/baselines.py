@@ -1,0 +1,76 @@
+"""Non-learning baselines, evaluated exactly like trained runs (same seeds, same metrics).
+
+* ATSC: ``greedy`` (per node, the phase whose green links carry the most wave) and
+  ``fixed_time`` (each node cycles through its phases), from :mod:`netmarl.envs.atsc.controllers`;
+* CACC: ``ovm_0`` .. ``ovm_3``, every vehicle holding one constant (alpha, beta) level of the OVM
+  controller (env_spec 4.2). A constant level can score better than a learned policy that
+  sometimes collides (a collision costs -1000 per vehicle per step for the rest of its 60-step
+  block), which is why the reproduction reports them beside the learned methods.
+
+Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` so that ``netmarl report`` shows
+them in the same tables.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from netmarl.envs import env_config
+from netmarl.envs.base import BatchedEnv
+from netmarl.evaluate import DEFAULT_SEEDS, play, write_evaluation
+
+__all__ = ["CONTROLLERS", "ConstantLevel", "make_controller", "evaluate_controller"]
+
+CONTROLLERS = {"greedy": "atsc", "fixed_time": "atsc", "ovm_0": "cacc", "ovm_1": "cacc",
+               "ovm_2": "cacc", "ovm_3": "cacc"}
+
+
+class ConstantLevel:
+    """Every vehicle always takes OVM action ``level`` (0: (0, 0) ... 3: (0.5, 0.5))."""
+
+    def __init__(self, env: BatchedEnv, level: int):
+        self.actions = np.full((env.num_envs, env.spec.n_agents), level, dtype=np.int64)
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.actions
+
+
+def make_controller(name: str, env: BatchedEnv) -> Any:
+    """Build controller ``name`` for ``env``; raises ValueError for a wrong pairing."""
+    family = CONTROLLERS.get(name)
+    if family is None:
+        raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+    if not env.spec.name.startswith(family):
+        raise ValueError(f"controller {name!r} is for {family.upper()} scenarios, not "
+                         f"{env.spec.name!r}")
+    if family == "cacc":
+        return ConstantLevel(env, int(name[-1]))
+    from netmarl.envs.atsc.controllers import FixedTimeController, GreedyController
+
+    return GreedyController(env) if name == "greedy" else FixedTimeController(env)
+
+
+def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs",
+                        seeds: Sequence[int] = DEFAULT_SEEDS, num_envs: int | None = None,
+                        env_overrides: dict[str, Any] | None = None, record: bool = True
+                        ) -> dict[str, Any]:
+    """Evaluate a baseline on ``seeds``; writes ``<root>/<scenario>/<controller>/seed0/eval``."""
+    overrides = dict(env_overrides or {})
+    env_config(scenario, **overrides)  # validate before anything starts
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
+    t0 = time.perf_counter()
+    results, traffic, trips = play(lambda env: make_controller(controller, env), scenario,
+                                   overrides, seeds, num_envs, record)
+    eval_dir = Path(root) / scenario / controller / "seed0" / "eval"
+    meta = {"scenario": scenario, "algo": controller, "seed": 0, "trained_steps": 0}
+    return write_evaluation(eval_dir, meta, overrides, results, traffic, trips,
+                            scenario.startswith("cacc") and record, time.perf_counter() - t0)
