@@ -13,6 +13,7 @@ import csv
 import io
 import multiprocessing
 import os
+import sys
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -95,10 +96,22 @@ def write_results(path: Path, rows: Iterable[dict[str, Any]], grid: list[str]) -
     os.replace(tmp, path)
 
 
+def _die_with_parent() -> None:
+    """Worker initializer: on Linux, ask the kernel to end this worker when the sweep process
+    dies (a killed sweep would otherwise leave its trainings running, holding their locks)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+
+
 def _run_local(points: list[SweepPoint], workers: int, run_fn: RunFn, on_done: OnDone) -> None:
     """Each point in a spawned worker process; results handled as they complete."""
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=_die_with_parent)
     try:
         futures = {pool.submit(run_fn, p): p for p in points}
         for future in as_completed(futures):
