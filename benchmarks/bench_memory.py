@@ -35,11 +35,13 @@ PAGE_MB = os.sysconf("SC_PAGE_SIZE") / 2**20
 
 @dataclass(frozen=True)
 class Sample:
-    """One measurement: seconds since start, env steps done, RSS of the process tree (MB)."""
+    """One measurement: seconds since start, env steps done, RSS (MB) of the process tree and
+    of the trainer process alone (the rest is SUMO workers)."""
 
     wall_s: float
     env_steps: int
     rss_mb: float
+    main_rss_mb: float
 
 
 def _children(pid: int) -> list[int]:
@@ -53,15 +55,20 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def rss_mb(pid: int) -> float:
+    """Resident memory of one process in MB (0 if it has vanished)."""
+    try:
+        return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * PAGE_MB
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
 def tree_rss_mb(pid: int) -> float:
-    """Resident memory in MB of ``pid`` and all its descendants (0 for vanished processes)."""
+    """Resident memory in MB of ``pid`` and all its descendants."""
     total, todo = 0.0, [pid]
     while todo:
         p = todo.pop()
-        try:
-            total += int(Path(f"/proc/{p}/statm").read_text().split()[1]) * PAGE_MB
-        except (OSError, IndexError, ValueError):
-            continue
+        total += rss_mb(p)
         todo += _children(p)
     return total
 
@@ -93,7 +100,8 @@ def run_and_sample(cmd: list[str], csv_path: Path, interval: float, max_seconds:
             time.sleep(interval)
             steps = last_env_steps(csv_path)
             if steps is not None:
-                samples.append(Sample(time.monotonic() - t0, steps, tree_rss_mb(proc.pid)))
+                samples.append(Sample(time.monotonic() - t0, steps, tree_rss_mb(proc.pid),
+                                      rss_mb(proc.pid)))
     finally:
         if proc.poll() is None:
             proc.terminate()
@@ -118,12 +126,17 @@ def summarise(samples: list[Sample], warmup: float) -> dict[str, float]:
     t = np.array([s.wall_s for s in kept])
     slope = float(np.polyfit(x, y, 1)[0]) if np.ptp(x) > 0 else float("nan")
     per_minute = float(np.polyfit(t, y, 1)[0]) * 60 if np.ptp(t) > 0 else float("nan")
+    quarter = max(1, len(kept) // 4)
     return {"samples": len(samples), "env_steps": samples[-1].env_steps,
             "wall_s": round(samples[-1].wall_s, 1),
             "rss_first_mb": round(samples[0].rss_mb, 1),
             "rss_after_warmup_mb": round(kept[0].rss_mb, 1),
             "rss_last_mb": round(samples[-1].rss_mb, 1),
             "rss_max_mb": round(max(s.rss_mb for s in samples), 1),
+            "rss_median_first_quarter_mb": round(float(np.median(y[:quarter])), 1),
+            "rss_median_last_quarter_mb": round(float(np.median(y[-quarter:])), 1),
+            "main_rss_first_mb": round(kept[0].main_rss_mb, 1),
+            "main_rss_last_mb": round(samples[-1].main_rss_mb, 1),
             "slope_mb_per_100k_steps": round(slope * 1e5, 3),
             "slope_mb_per_minute": round(per_minute, 3)}
 

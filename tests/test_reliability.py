@@ -497,6 +497,92 @@ def test_dead_sumo_worker_is_a_clear_error_not_a_hang():
     wait_for(lambda: child_pids() == before, 10, "the other worker to be stopped", interval=0.05)
 
 
+def failing_cacc_step(monkeypatch, fail_from: int, fail_until: int | None) -> None:
+    """Make ``CACCEnv.step`` raise ``WorkerError`` on calls ``fail_from``..``fail_until``."""
+    from netmarl.envs.atsc.workers import WorkerError
+    from netmarl.envs.cacc import CACCEnv
+
+    real_step, calls = CACCEnv.step, {"n": 0}
+
+    def step(self, actions):
+        calls["n"] += 1
+        if calls["n"] >= fail_from and (fail_until is None or calls["n"] <= fail_until):
+            raise WorkerError(f"ATSC worker 0 (episode seed 1) failed in step: injected {calls}")
+        return real_step(self, actions)
+
+    monkeypatch.setattr(CACCEnv, "step", step)
+
+
+def test_a_simulator_failure_restarts_the_episodes_and_training_goes_on(tmp_path, capsys,
+                                                                        monkeypatch):
+    failing_cacc_step(monkeypatch, fail_from=75, fail_until=75)  # one failure in update 3
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "240", "--run-dir",
+                           str(tmp_path / "r"), "--set", "log_test_episodes=false")
+    assert code == 0, err
+    assert "restarting the environment (restart 1, env step 60)" in err
+    rows = (tmp_path / "r" / "train.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    restarts = [int(r.split(",")[header.index("env_restarts")]) for r in rows[1:]]
+    assert restarts[0] == 0 and restarts[-1] == 1
+    state = RunDir(tmp_path / "r").load_checkpoint()
+    assert state["counters"]["env_steps"] == 240 and state["counters"]["env_restarts"] == 1
+
+
+def test_consecutive_simulator_failures_stop_with_a_clear_error(tmp_path, capsys, monkeypatch):
+    failing_cacc_step(monkeypatch, fail_from=75, fail_until=None)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "240", "--run-dir",
+                           str(tmp_path / "r"), "--set", "log_test_episodes=false",
+                           "--set", "max_env_restarts=2")
+    notes, error = err.strip().splitlines()[:-1], err.strip().splitlines()[-1]
+    assert code == 2 and len(notes) == 2 and all("restarting" in n for n in notes)
+    assert_one_line_error(code, error + "\n", "failed 3 times in a row at env step 60",
+                          "max_env_restarts=2", "injected")
+    assert RunDir(tmp_path / "r").latest_checkpoint() == RunDir(tmp_path / "r").checkpoint_path(60)
+
+
+def test_an_old_train_csv_gets_the_env_restarts_column_on_resume(tmp_path, capsys):
+    path = tiny_run(tmp_path, steps=120)
+    csv_path = path / "train.csv"
+    lines = csv_path.read_text().splitlines()
+    old = [",".join(lines[0].split(",")[:-1])] + [r.rsplit(",", 1)[0] for r in lines[1:]]
+    csv_path.write_text("\n".join(old) + "\n")  # as written before the column existed
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "180", "--run-dir", str(path))
+    assert code == 0, err
+    assert csv_path.read_text().splitlines()[0] == lines[0]
+
+
+@pytest.mark.slow
+def test_killed_sumo_worker_during_atsc_training_is_restarted(tmp_path, capsys):
+    import threading
+
+    before = child_pids()
+    run = RunDir(tmp_path / "r")
+    killed: list[int] = []
+
+    def kill_one_worker() -> None:  # once the first episode is logged
+        wait_for(lambda: run.train_csv.is_file() and
+                 len(run.train_csv.read_text().splitlines()) > 1, 300, "a first episode",
+                 interval=0.05)
+        killed.append(sorted(child_pids() - before)[0])
+        os.kill(killed[0], signal.SIGKILL)
+
+    killer = threading.Thread(target=kill_one_worker, daemon=True)
+    killer.start()
+    code, _, err = run_cli(capsys, "train", "--scenario", "atsc_grid", "--algo", "ia2c",
+                           "--envs", "2", "--steps", "400", "--no-progress",
+                           "--run-dir", str(run.path), "--set", "env.episode_seconds=100",
+                           "--set", "a2c.batch_size=20", "--set", "checkpoint_every=1")
+    killer.join(timeout=10)
+    if code == 2 and "SUMO" in err and not killed:
+        pytest.skip(f"SUMO cannot run here: {err.strip()}")
+    assert code == 0, err
+    assert killed and "restarting the environment (restart 1" in err and "died" in err
+    rows = run.train_csv.read_text().splitlines()
+    assert rows[-1].split(",")[-1] == "1"  # env_restarts of the last episode
+    assert run.load_checkpoint()["counters"]["env_steps"] == 400
+    assert child_pids() == before
+
+
 # ---------------------------------------------------------------------------------------------
 # 6. concurrency: one trainer per run folder
 # ---------------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ update, log the episodes that ended, checkpoint every ``checkpoint_every`` updat
 from __future__ import annotations
 
 import copy
+import os
 import sys
 import time
 from collections.abc import Mapping
@@ -33,7 +34,9 @@ __all__ = ["TrainConfig", "Trainer", "load_preset", "resolve_config", "TRAIN_FIE
 TRAIN_FIELDS = ["episode", "env_steps", "updates", "seed", "episode_steps", "train_reward",
                 "train_reward_std", "test_reward", "test_reward_std", "collided", "policy_loss",
                 "value_loss", "entropy_loss", "entropy", "imag_loss", "imag_rmse",
-                "imag_target_var", "grad_norm", "lr", "steps_per_s", "wall_s"]
+                "imag_target_var", "grad_norm", "lr", "steps_per_s", "wall_s", "env_restarts"]
+#: config keys a resumed run may change: they do not change what is computed
+RESUMABLE_KEYS = frozenset({"total_steps", "max_env_restarts"})
 
 
 class TrainConfig(StrictModel):
@@ -50,6 +53,9 @@ class TrainConfig(StrictModel):
     log_test_episodes: bool = Field(False, description="greedy test episode per train episode")
     checkpoint_every: int = Field(100, ge=1, description="updates between checkpoints")
     keep_checkpoints: int = Field(3, ge=1)
+    max_env_restarts: int = Field(
+        3, ge=0, description="consecutive simulator failures (a SUMO worker died) survived by "
+        "restarting every copy's episode; one more stops training (0: stop at the first)")
     torch_threads: int = Field(1, ge=1, description="torch intra-op threads")
     episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
     reuse_rollout_graph: bool | None = Field(
@@ -198,15 +204,16 @@ class Trainer:
         self.buffer = RolloutBuffer(cfg.a2c.batch_size, B, spec.n_agents, spec.obs_dim,
                                     spec.n_actions)
         self.generator = torch.Generator().manual_seed(cfg.seed + 7919)
-        self.env_steps = self.updates = self.episodes = 0
+        self.env_steps = self.updates = self.episodes = self.env_restarts = 0
         self.wall_s = 0.0
         self._last_logs: dict[str, float] = {}
         self._start_rollout()
 
     # ------------------------------------------------------------------ rollout state
-    def _start_rollout(self) -> None:
+    def _start_rollout(self, seeds: int | list[int] | None = None) -> None:
         B = self.config.num_envs
-        self.obs = torch.from_numpy(self.env.reset(seed=self.config.first_episode_seed))
+        seeds = self.config.first_episode_seed if seeds is None else seeds
+        self.obs = torch.from_numpy(self.env.reset(seed=seeds))
         self._uniform_fp = uniform_fingerprints(self.env.spec, B)  # [B, N, A]
         self.fp = self._uniform_fp.clone()
         self.first = torch.ones(B, dtype=torch.bool)
@@ -267,7 +274,7 @@ class Trainer:
     def iteration(self) -> list[dict[str, Any]]:
         """Collect one batch, update once; returns the finished-episode log rows."""
         t0 = time.perf_counter()
-        ended = self.collect()
+        ended = self._collect_with_restarts()
         self.learner.set_progress(self.env_steps)
         batch = self.buffer.batch(self._bootstrap, self._start_state)
         self._last_logs = self.learner.update(batch, self.env_steps, self._tracked)
@@ -284,8 +291,46 @@ class Trainer:
             rows.append({"episode": self.episodes, "env_steps": self.env_steps,
                          "updates": self.updates, **row, **self._loss_columns(),
                          "steps_per_s": self.config.a2c.batch_size * self.config.num_envs / dt,
-                         "wall_s": round(self.wall_s, 3)})
+                         "wall_s": round(self.wall_s, 3), "env_restarts": self.env_restarts})
         return rows
+
+    # ------------------------------------------------------------------ simulator failures
+    def _collect_with_restarts(self) -> list[dict[str, Any]]:
+        """:meth:`collect`, restarting the environment after a simulator failure.
+
+        A failed batch is dropped (its steps are not counted), every copy starts its next
+        episode, and the batch is collected again; after ``max_env_restarts`` consecutive
+        failures the error is raised (issue 7, item 2). Episodes cut short are not logged.
+        """
+        failures, failed = 0, None
+        while True:
+            try:
+                if failed is not None:
+                    self._restart_env(failed)  # a failing restart counts as a failure too
+                return self.collect()
+            except Exception as err:
+                if not _is_simulator_failure(err):
+                    raise
+                failures, failed = failures + 1, err
+                if failures > self.config.max_env_restarts:
+                    raise RuntimeError(
+                        f"the simulator failed {failures} times in a row at env step "
+                        f"{self.env_steps} (max_env_restarts={self.config.max_env_restarts}); "
+                        f"last: {err}") from err
+
+    def _restart_env(self, err: Exception) -> None:
+        """Close the failed env, build a new one, start every copy's next episode seed."""
+        B = self.config.num_envs
+        seeds = [int(s) + B for s in self.env.episode_seeds]  # skip the seed that failed
+        self.env_restarts += 1
+        print(f"netmarl train: note: restarting the environment (restart {self.env_restarts}, "
+              f"env step {self.env_steps}) after: {err}", file=sys.stderr)
+        try:
+            self.env.close()
+        except Exception:  # noqa: BLE001 - the failed env may not close cleanly; drop it
+            pass
+        self.env = make(self.config.scenario, num_envs=B, mode="train", **self.config.env)
+        self._start_rollout(seeds)
 
     def _loss_columns(self) -> dict[str, float]:
         keys = ["policy_loss", "value_loss", "entropy_loss", "entropy", "imag_loss",
@@ -315,7 +360,8 @@ class Trainer:
         state = {
             "policy": self.policy.state_dict(), "optimizer": self.learner.optimizer.state_dict(),
             "counters": {"env_steps": self.env_steps, "updates": self.updates,
-                         "episodes": self.episodes, "wall_s": self.wall_s},
+                         "episodes": self.episodes, "wall_s": self.wall_s,
+                         "env_restarts": self.env_restarts},
             "rollout": {"obs": self.obs, "fp": self.fp, "first": self.first, "h": h, "c": c,
                         "ep_return": torch.from_numpy(self.ep_return.copy()),
                         "ep_sq": torch.from_numpy(self.ep_sq.copy()),
@@ -334,6 +380,7 @@ class Trainer:
         self.env_steps, self.updates, self.episodes = (int(c["env_steps"]), int(c["updates"]),
                                                        int(c["episodes"]))
         self.wall_s = float(c["wall_s"])
+        self.env_restarts = int(c.get("env_restarts", 0))  # absent in older checkpoints
         r = state["rollout"]
         self.obs, self.fp, self.first = r["obs"], r["fp"], r["first"]
         self.state = (r["h"], r["c"])
@@ -350,6 +397,15 @@ class Trainer:
         self.env.close()
 
 
+def _is_simulator_failure(err: BaseException) -> bool:
+    """True for a failed simulator copy (a SUMO worker died, hung or raised)."""
+    try:
+        from netmarl.envs.atsc.workers import WorkerError
+    except ImportError:  # pragma: no cover - the ATSC package is part of netmarl
+        return False
+    return isinstance(err, WorkerError)
+
+
 def default_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
     """``runs/<scenario>/<algo>/seed<k>/`` (DESIGN.md)."""
     return Path(root) / config.scenario / config.algo / f"seed{config.seed}"
@@ -360,7 +416,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
     """Train (or resume) the run of ``config`` in ``run_dir``; returns the run folder.
 
     An existing run folder resumes from its newest loadable checkpoint (its config must match;
-    only ``total_steps`` may grow); ``fresh=True`` wipes it first. Checkpoints are written every
+    only ``total_steps`` and ``max_env_restarts`` may change); ``fresh=True`` wipes it first. Checkpoints are written every
     ``checkpoint_every`` updates (postponed to the next point where resume is exact) and at the
     end. ``stop_after_updates`` stops early, for tests and smoke runs.
     """
@@ -375,6 +431,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
         try:
             resumed = _resume(run, trainer, data)
             run.write_config(data)
+            _upgrade_train_csv(run.train_csv)
             csv = CsvLog.resume(run.train_csv, TRAIN_FIELDS, keep_until=trainer.episodes)
             tb = ScalarLog(run.tb_dir, purge_step=trainer.env_steps if resumed else None)
             try:
@@ -390,7 +447,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
 def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
     if not run.exists:
         return False
-    run.check_config_matches(data, ignore={"total_steps"})
+    run.check_config_matches(data, ignore=RESUMABLE_KEYS)
     loaded = run.load_latest_valid()
     if loaded is None:
         return False
@@ -399,6 +456,21 @@ def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
               file=sys.stderr)
     trainer.load_state_dict(loaded.state)
     return True
+
+
+def _upgrade_train_csv(path: Path) -> None:
+    """Append the ``env_restarts`` column to the header of a ``train.csv`` written before it.
+
+    Old rows keep one field fewer, which CSV readers read as an empty last column.
+    """
+    if not path.is_file():
+        return
+    text = path.read_text(encoding="utf-8")
+    header, sep, rest = text.partition("\n")
+    if sep and header == ",".join(TRAIN_FIELDS[:-1]):
+        tmp = path.with_name(path.name + ".upgrade")
+        tmp.write_text(",".join(TRAIN_FIELDS) + "\n" + rest, encoding="utf-8")
+        os.replace(tmp, path)
 
 
 def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None) -> None:
@@ -420,7 +492,8 @@ def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None)
                 recent = (recent + [row.get("test_reward", row["train_reward"])])[-20:]
             tb.scalars(trainer.env_steps, **{f"train/{k}": v for k, v in
                                              trainer._last_logs.items()},
-                       **({"train/episode_reward": recent[-1]} if rows else {}))
+                       **({"train/episode_reward": recent[-1]} if rows else {}),
+                       **{"train/env_restarts": trainer.env_restarts})
             bar.update(min(trainer.env_steps, cfg.total_steps) - bar.n)
             if recent:
                 bar.set_postfix(reward=f"{np.mean(recent):.1f}", episodes=trainer.episodes)
