@@ -193,7 +193,8 @@ class A2CLearner:
             step: env steps done, named in the message.
         """
         with torch.no_grad():
-            if all(bool(torch.isfinite(p).all()) for p in self.policy.parameters()):
+            sums = torch.stack([p.sum() for p in self.policy.parameters()])
+            if bool(torch.isfinite(sums).all()):  # fast path: a NaN or inf makes its sum one
                 return
             for name, p in self.policy.named_parameters():
                 bad = ~torch.isfinite(p)

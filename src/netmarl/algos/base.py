@@ -28,6 +28,7 @@ from torch import nn
 from netmarl.config import StrictModel
 from netmarl.envs.base import EnvSpec
 from netmarl.graph import AgentGraph
+from netmarl.nn import StackedLinear
 
 __all__ = ["ProtocolContext", "CommProtocol", "NoOptions", "Encoded"]
 
@@ -96,6 +97,31 @@ class ProtocolContext:
         blocks = own[self.nbr_index] & self.nbr_mask[:, :, None]  # [N, D, F]
         blocks = blocks.reshape(self.n_agents, -1)
         return torch.cat([own, blocks], dim=1) if include_self else blocks
+
+    # -- the per-agent layers several protocols share (built in call order: same init draws)
+    def state_encoder(self) -> StackedLinear:
+        """``FC([s_i, s_{N_i}]) : [N, R, (1 + D) S] -> [N, R, H]`` (real entries only)."""
+        return StackedLinear(self.n_agents, (1 + self.max_degree) * self.obs_dim, self.hidden,
+                             in_mask=self.neighborhood_mask(self.obs_mask),
+                             generator=self.generator)
+
+    def fingerprint_encoder(self) -> StackedLinear:
+        """``FC(pi_{N_i,t-1}) : [N, R, D A] -> [N, R, H]``."""
+        return StackedLinear(self.n_agents, self.max_degree * self.n_actions, self.hidden,
+                             in_mask=self.neighborhood_mask(self.action_mask, include_self=False),
+                             generator=self.generator)
+
+    def message_encoder(self, width: int | None = None) -> StackedLinear:
+        """``FC([m_{j1}, ..., m_{jD}]) : [N, R, D W] -> [N, R, H]`` for W-wide messages."""
+        width = width or self.hidden
+        real = torch.ones(self.n_agents, width, dtype=torch.bool)
+        return StackedLinear(self.n_agents, self.max_degree * width, self.hidden,
+                             in_mask=self.neighborhood_mask(real, include_self=False),
+                             generator=self.generator)
+
+    def neighborhood_states(self, obs: torch.Tensor) -> torch.Tensor:
+        """``s_{V_i}``: ``obs [N, R, S] -> [N, R, (1 + D) S]``."""
+        return torch.cat([obs, self.gather(obs)], dim=-1)
 
     def block_mask(self, width: int, active: torch.Tensor | None = None) -> torch.Tensor:
         """``[N, width]`` bool, True for agents in ``active`` (default: those with neighbours)."""

@@ -27,17 +27,15 @@ class CommNet(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: CommNetOptions):
         super().__init__(ctx, options)
-        n, s, h, g = ctx.n_agents, ctx.obs_dim, ctx.hidden, ctx.generator
-        self.state_encoder = StackedLinear(n, (1 + ctx.max_degree) * s, h,
-                                           in_mask=ctx.neighborhood_mask(ctx.obs_mask),
-                                           generator=g)
-        self.msg_encoder = StackedLinear(n, h, h, in_mask=ctx.block_mask(h), generator=g)
+        n, h = ctx.n_agents, ctx.hidden
+        self.state_encoder = ctx.state_encoder()
+        self.msg_encoder = StackedLinear(n, h, h, in_mask=ctx.block_mask(h),
+                                         generator=ctx.generator)
         self.act = torch.relu if options.activation == "relu" else torch.tanh
         self.static_size = self.dynamic_size = h
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
-        s_v = torch.cat([obs, self.ctx.gather(obs)], dim=-1)
-        return Encoded(self.act(self.state_encoder(s_v)), {})
+        return Encoded(self.act(self.state_encoder(self.ctx.neighborhood_states(obs))), {})
 
     def message(self, extras: dict[str, torch.Tensor], h_prev: torch.Tensor
                 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:

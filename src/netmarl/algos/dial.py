@@ -30,19 +30,18 @@ class DIAL(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: DIALOptions):
         super().__init__(ctx, options)
-        n, s, h, d, g = ctx.n_agents, ctx.obs_dim, ctx.hidden, ctx.max_degree, ctx.generator
+        n, h = ctx.n_agents, ctx.hidden
         if ctx.n_actions > h:
             raise ValueError(f"DIAL needs n_actions <= hidden ({ctx.n_actions} > {h})")
-        self.state_encoder = StackedLinear(n, (1 + d) * s, h, in_mask=ctx.neighborhood_mask(
-            ctx.obs_mask), generator=g)
-        self.msg_encoder = StackedLinear(n, d * h, h, in_mask=ctx.neighborhood_mask(
-            torch.ones(n, h, dtype=torch.bool), include_self=False), generator=g)
-        self.sender = StackedLinear(n, h, h, generator=g) if options.sender_layer else None
+        self.state_encoder = ctx.state_encoder()
+        self.msg_encoder = ctx.message_encoder()
+        self.sender = (StackedLinear(n, h, h, generator=ctx.generator) if options.sender_layer
+                       else None)
         self.static_size = self.dynamic_size = h
         self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]  # [N, 1, 1]
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
-        e_s = torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
+        e_s = torch.relu(self.state_encoder(self.ctx.neighborhood_states(obs)))
         own_prev = fingerprints.argmax(dim=-1)  # [N, R]; uniform start -> index 0
         onehot = torch.nn.functional.one_hot(own_prev, self.ctx.hidden).to(obs.dtype)
         return Encoded(e_s + onehot * self._has_nbr, {})

@@ -12,7 +12,6 @@ import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear
 
 
 class IA2C(CommProtocol):
@@ -20,12 +19,10 @@ class IA2C(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)
-        d, s, n, h = ctx.max_degree, ctx.obs_dim, ctx.n_agents, ctx.hidden
-        self.state_encoder = StackedLinear(n, (1 + d) * s, h, in_mask=ctx.neighborhood_mask(
-            ctx.obs_mask), generator=ctx.generator)
-        self.static_size = h
+        self.state_encoder = ctx.state_encoder()
+        self.static_size = ctx.hidden
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
         # obs [N, R, S] -> s_V [N, R, (1 + D) S] -> e_s [N, R, H]
-        s_v = torch.cat([obs, self.ctx.gather(obs)], dim=-1)
-        return Encoded(torch.relu(self.state_encoder(s_v)), {})
+        e_s = torch.relu(self.state_encoder(self.ctx.neighborhood_states(obs)))
+        return Encoded(e_s, {})

@@ -10,7 +10,6 @@ import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear
 
 
 class IA2CFingerprint(CommProtocol):
@@ -18,13 +17,9 @@ class IA2CFingerprint(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)
-        d, s, a, n, h = ctx.max_degree, ctx.obs_dim, ctx.n_actions, ctx.n_agents, ctx.hidden
-        g = ctx.generator
-        self.state_encoder = StackedLinear(n, (1 + d) * s, h, in_mask=ctx.neighborhood_mask(
-            ctx.obs_mask), generator=g)
-        self.fp_encoder = StackedLinear(n, d * a, h, in_mask=ctx.neighborhood_mask(
-            ctx.action_mask, include_self=False), generator=g)
-        self.static_size = 2 * h
+        self.state_encoder = ctx.state_encoder()
+        self.fp_encoder = ctx.fingerprint_encoder()
+        self.static_size = 2 * ctx.hidden
 
     def lstm_in_mask(self) -> torch.Tensor:
         h = self.ctx.hidden
@@ -32,6 +27,6 @@ class IA2CFingerprint(CommProtocol):
                           self.ctx.block_mask(h)], dim=1)
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
-        e_s = torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
+        e_s = torch.relu(self.state_encoder(self.ctx.neighborhood_states(obs)))
         e_p = torch.relu(self.fp_encoder(self.ctx.gather(fingerprints)))
         return Encoded(torch.cat([e_s, e_p], dim=-1), {})  # [N, R, 2H]

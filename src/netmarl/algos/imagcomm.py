@@ -39,7 +39,7 @@ from typing import Any, Literal
 import torch
 from pydantic import Field
 
-from netmarl.algos.base import Encoded, ProtocolContext
+from netmarl.algos.base import ProtocolContext
 from netmarl.algos.neurcomm import NeurComm
 from netmarl.config import StrictModel
 from netmarl.nn import StackedLinear
@@ -59,7 +59,7 @@ class ImagComm(NeurComm):
 
     def __init__(self, ctx: ProtocolContext, options: ImagCommOptions):
         super().__init__(ctx, options)
-        n, h, s, d, g = ctx.n_agents, ctx.hidden, ctx.obs_dim, ctx.max_degree, ctx.generator
+        n, h, s, g = ctx.n_agents, ctx.hidden, ctx.obs_dim, ctx.generator
         k = options.imagination_steps
         self.k = k
         self.abstract = StackedLinear(n, 2 * h, h, generator=g)  # f_j
@@ -72,8 +72,7 @@ class ImagComm(NeurComm):
         self.target_encoder = None if raw else StackedLinear(n, s, h, in_mask=ctx.obs_mask,
                                                              generator=g)  # g_i
         width = s if raw else h
-        self.belief_encoder = StackedLinear(n, d * k * width, h, in_mask=ctx.neighborhood_mask(
-            torch.ones(n, k * width, dtype=torch.bool), include_self=False), generator=g)
+        self.belief_encoder = ctx.message_encoder(k * width)  # receiver side of b_{N_i}
         self.dynamic_size = 2 * h  # [e_m, e_b]
 
     # ------------------------------------------------------------------ phase A: imagine

@@ -17,7 +17,6 @@ import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear
 
 
 class NeurComm(CommProtocol):
@@ -25,16 +24,11 @@ class NeurComm(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)
-        d, s, a, n, h = ctx.max_degree, ctx.obs_dim, ctx.n_actions, ctx.n_agents, ctx.hidden
-        g = ctx.generator
-        self.state_encoder = StackedLinear(n, (1 + d) * s, h, in_mask=ctx.neighborhood_mask(
-            ctx.obs_mask), generator=g)
-        self.fp_encoder = StackedLinear(n, d * a, h, in_mask=ctx.neighborhood_mask(
-            ctx.action_mask, include_self=False), generator=g)
-        self.msg_encoder = StackedLinear(n, d * h, h, in_mask=ctx.neighborhood_mask(
-            torch.ones(n, h, dtype=torch.bool), include_self=False), generator=g)
-        self.static_size = 2 * h
-        self.dynamic_size = h
+        self.state_encoder = ctx.state_encoder()
+        self.fp_encoder = ctx.fingerprint_encoder()
+        self.msg_encoder = ctx.message_encoder()
+        self.static_size = 2 * ctx.hidden
+        self.dynamic_size = ctx.hidden
 
     def lstm_in_mask(self) -> torch.Tensor:
         h, ctx = self.ctx.hidden, self.ctx
@@ -45,7 +39,7 @@ class NeurComm(CommProtocol):
 
     def encode_state(self, obs: torch.Tensor) -> torch.Tensor:
         """``e_s = relu(FC(s_V))``: ``obs [N, R, S] -> [N, R, H]``."""
-        return torch.relu(self.state_encoder(torch.cat([obs, self.ctx.gather(obs)], dim=-1)))
+        return torch.relu(self.state_encoder(self.ctx.neighborhood_states(obs)))
 
     def encode(self, obs: torch.Tensor, fingerprints: torch.Tensor) -> Encoded:
         e_s = self.encode_state(obs)
