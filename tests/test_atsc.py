@@ -546,3 +546,15 @@ def test_concurrent_grid_builds_agree(tmp_path):
     assert len(set(folders)) == 1 and (folders[0] / "exp.net.xml").exists()
     assert [p.name for p in tmp_path.iterdir()] == [folders[0].name]  # no leftover temp folders
     assert len(read_net(folders[0] / "exp.net.xml").tl_links) == 4
+
+
+def test_garbage_collected_env_stops_its_workers(cache):
+    import gc
+
+    env = grid(cache, num_envs=2)
+    env.reset(seed=3)
+    pids = env._copies.pids
+    del env
+    gc.collect()
+    time.sleep(0.3)
+    assert not any(_alive(p) for p in pids)
