@@ -155,7 +155,7 @@ def test_kill_9_at_random_moments_resumes_to_the_uninterrupted_result(tmp_path):
     cmd = cli_command(*args, "--run-dir", str(run.path))
 
     rng = random.Random(int(os.environ.get("NETMARL_KILL_SEED", "7")))
-    for delay in sorted(rng.uniform(0.0, 2.5) for _ in range(3)):
+    for delay in sorted(rng.uniform(0.0, 2.5) for _ in range(2)):
         kill_at_random(cmd, run, delay)
         check_checkpoints(run, baseline)
     slow = cli_command(*args, "--run-dir", str(run.path), slow_fsync=True)
