@@ -157,3 +157,20 @@ def test_consensus_update_averages_lstm_weights_over_neighbourhoods():
     after = policy.lstm.weight_hh
     torch.testing.assert_close(after[0], (before[0] + before[1]) / 2)
     torch.testing.assert_close(after[1], before.mean(dim=0))
+
+
+def test_masked_actions_give_finite_gradients():
+    """Heterogeneous action sets (Monaco): the entropy of masked actions must not turn the
+    gradient into NaN (0 * log 0)."""
+    graph = AgentGraph.chain(3)
+    spec = spec_for(graph, action_sizes=[2, 3, 4])
+    policy = build_policy("neurcomm", spec, graph, hidden=8, seed=0)
+    obs = torch.randn(4, 2, 3, 3)
+    fp = torch.as_tensor(spec.action_mask, dtype=torch.float32).expand(4, 2, 3, 4) / 4
+    first = torch.zeros(4, 2, dtype=torch.bool)
+    hidden = policy.unroll(obs, fp, first, policy.initial_state(2)).hidden
+    actions = torch.zeros(8, 3, dtype=torch.int64)
+    logp, entropy, value = policy.evaluate_actions(hidden, actions)
+    (logp.sum() + entropy.sum() + value.sum()).backward()
+    for name, p in policy.named_parameters():
+        assert torch.isfinite(p.grad).all(), name

@@ -426,24 +426,7 @@ def test_wave_wait_state(cache):
         assert env.spec.obs_sizes[3] == 2 * n and not obs_m[:, 0, 3, 2 * n:].any()
 
 
-def _known_masked_entropy_nan():
-    """Monaco (heterogeneous actions) hits a NaN gradient in the shared policy code.
-
-    ``NetworkedPolicy.evaluate_actions`` computes the entropy as ``torch.where(probs > 0,
-    probs * logp, 0)``; on masked actions ``logp = -inf``, so the backward of ``probs * logp``
-    is ``0 * -inf = nan``. Fix (algos/policy.py, outside this issue's files):
-    ``probs * torch.where(probs > 0, logp, 0)``. Not strict, so the test counts again as soon as
-    the fix lands.
-    """
-    from netmarl.algos.a2c import NumericalError
-
-    return pytest.mark.xfail(raises=NumericalError, strict=False,
-                             reason="NaN entropy gradient on masked actions in algos/policy.py")
-
-
-@pytest.mark.parametrize("scenario", ["atsc_grid",
-                                      pytest.param("atsc_monaco",
-                                                   marks=_known_masked_entropy_nan())])
+@pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
 @pytest.mark.parametrize("algo", ["neurcomm", "imagcomm"])
 def test_training_update(cache, scenario, algo):
     """One NeurComm / ImagComm update on each scenario (Monaco: padded heterogeneous agents)."""

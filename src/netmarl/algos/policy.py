@@ -60,6 +60,15 @@ class ActStep:
     state: State  # (h, c) after this step, each [N, B, H]
 
 
+def _entropy(probs: torch.Tensor, logp: torch.Tensor) -> torch.Tensor:
+    """``-sum p log p`` over the last axis, with ``0 log 0 = 0`` for masked actions.
+
+    ``logp`` is ``-inf`` there; it is replaced *before* the product so that the backward pass
+    never forms ``0 * -inf`` (NaN).
+    """
+    return -(probs * torch.where(probs > 0, logp, torch.zeros_like(logp))).sum(-1)
+
+
 def to_agent_first(x: torch.Tensor) -> torch.Tensor:
     """``[T, B, N, F] -> [N, T*B, F]``."""
     t, b, n, f = x.shape
@@ -157,7 +166,7 @@ class NetworkedPolicy(nn.Module):
         logp = self.log_probs(hidden)  # [N, R, A]
         chosen = logp.gather(-1, actions.T[..., None]).squeeze(-1)
         probs = logp.exp()
-        entropy = -torch.where(probs > 0, probs * logp, torch.zeros_like(probs)).sum(-1)
+        entropy = _entropy(probs, logp)
         return chosen, entropy, self.values(hidden, actions)
 
     # ------------------------------------------------------------------ acting
@@ -176,8 +185,7 @@ class NetworkedPolicy(nn.Module):
                 actions = torch.minimum(actions, self._last_action)  # rounding guard
         value = self.values(out.hidden, actions.T)  # [N, B]
         chosen = logp.gather(-1, actions[..., None]).squeeze(-1)  # [N, B]
-        p = logp.exp() if torch.is_grad_enabled() else probs
-        entropy = -torch.where(p > 0, p * logp, torch.zeros_like(p)).sum(-1)
+        entropy = _entropy(logp.exp() if torch.is_grad_enabled() else probs, logp)
         step = ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.detach().T,
                        value.detach().T, out.state)  # state keeps its graph (BPTT)
         return step, Evaluated(chosen, entropy, value, {k: v[0] for k, v in out.aux.items()})
