@@ -112,13 +112,23 @@ def check_checkpoints(run: RunDir, baseline: RunDir) -> None:
             assert torch.equal(value, reference[key]), (path, key)
 
 
-def kill_at_random(cmd: list[str], run: RunDir, delay: float) -> int | None:
-    """Start ``cmd``, SIGKILL it ``delay`` s after it holds the run's lock; returns its rc if it
-    finished first, else None."""
+def logged_episodes(run: RunDir) -> int:
+    """Complete rows in the run's ``train.csv`` (0 if there is none)."""
+    try:
+        text = run.train_csv.read_text()
+    except OSError:
+        return 0
+    return max(0, text.count("\n") - 1)
+
+
+def kill_at_random(cmd: list[str], run: RunDir, episodes: int, delay: float) -> int | None:
+    """Start ``cmd``; SIGKILL it ``delay`` s after ``train.csv`` holds ``episodes`` rows (and at
+    least one more than when it started). Returns its rc if it finished first, else None."""
+    target = max(episodes, logged_episodes(run) + 1)
     proc = spawn(cmd)
     try:
-        wait_for(lambda: lock_holder(run) == proc.pid or proc.poll() is not None, 120,
-                 "the trainer to take the lock")
+        wait_for(lambda: logged_episodes(run) >= target or proc.poll() is not None, 180,
+                 f"episode {target} to be logged")
         time.sleep(delay)
         if proc.poll() is not None:
             return proc.returncode
@@ -155,8 +165,8 @@ def test_kill_9_at_random_moments_resumes_to_the_uninterrupted_result(tmp_path):
     cmd = cli_command(*args, "--run-dir", str(run.path))
 
     rng = random.Random(int(os.environ.get("NETMARL_KILL_SEED", "7")))
-    for delay in sorted(rng.uniform(0.0, 2.5) for _ in range(2)):
-        kill_at_random(cmd, run, delay)
+    for episodes in sorted(rng.sample(range(1, 7), 2)):  # of 8; a random moment within it
+        kill_at_random(cmd, run, episodes, delay=rng.uniform(0.0, 0.3))
         check_checkpoints(run, baseline)
     slow = cli_command(*args, "--run-dir", str(run.path), slow_fsync=True)
     assert kill_inside_checkpoint_write(slow, run)  # a temp file was left mid-write ...
