@@ -118,3 +118,15 @@ def test_console_script_help():
     out = subprocess.run([sys.executable, "-m", "netmarl.cli", "train", "--help"],
                          capture_output=True, text=True, check=True).stdout
     assert "--scenario" in out and "--set" in out
+
+
+def test_a_run_written_before_a_new_config_key_still_resumes(tmp_path):
+    """Keys added to the schema later take their defaults when an older run is resumed."""
+    cfg = tiny("ia2c")
+    train(cfg, tmp_path / "r", progress=False)
+    run = RunDir(tmp_path / "r")
+    old = run.read_config()
+    old.pop("keep_checkpoints")  # as if written by a version without this key
+    run.write_config(old)
+    train(cfg.model_copy(update={"total_steps": 240}), tmp_path / "r", progress=False)
+    assert RunDir(tmp_path / "r").load_latest_valid().state["counters"]["env_steps"] >= 240

@@ -583,6 +583,7 @@ class RunDir:
         self,
         data: Mapping[str, Any],
         ignore: set[str] | frozenset[str] = frozenset({"total_steps"}),
+        saved: Mapping[str, Any] | None = None,
     ) -> None:
         """Check that ``data`` equals the run folder's config before resuming it.
 
@@ -590,6 +591,8 @@ class RunDir:
 
         Args:
             data: the config of the command now being run.
+            saved: the folder's config as the caller reads it (for example with defaults filled
+                in for keys added to the schema since the run was written); default: the file.
             ignore: keys allowed to differ (a resume may extend ``total_steps``). An entry
                 matches a dotted key exactly (``train.total_steps``), a whole subtree
                 (``train``), or a leaf name anywhere (``total_steps``).
@@ -598,7 +601,7 @@ class RunDir:
             RunDirError: naming the first differing keys, e.g.
                 ``algo.lr: 0.0005 in the run folder vs 0.001 now``.
         """
-        saved = _flatten(self.read_config())
+        saved = _flatten(self.read_config() if saved is None else dict(saved))
         now = _flatten(yaml.safe_load(yaml.safe_dump(_plain(data, ""))) or {})
         missing = object()
         diffs = []

@@ -373,8 +373,8 @@ class Trainer:
             state["env"] = _to_tensors(self.env.state_dict())
         return state
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.policy.load_state_dict(state["policy"])
+    def load_state_dict(self, state: dict[str, Any], source: Any = "state") -> None:
+        load_policy_state(self.policy, state["policy"], source)
         self.learner.optimizer.load_state_dict(state["optimizer"])
         c = state["counters"]
         self.env_steps, self.updates, self.episodes = (int(c["env_steps"]), int(c["updates"]),
@@ -395,6 +395,31 @@ class Trainer:
 
     def close(self) -> None:
         self.env.close()
+
+
+def load_policy_state(policy: torch.nn.Module, state: Mapping[str, Any], source: Any) -> None:
+    """``policy.load_state_dict(state)``, with a mismatch as one line naming ``source``.
+
+    torch reports missing, unexpected and mis-shaped keys over several lines; a checkpoint from
+    another algorithm or size then becomes ``checkpoint F does not fit this run's model: ...``.
+
+    Raises:
+        CheckpointError: if the state does not fit the policy.
+    """
+    from netmarl.runs import CheckpointError
+
+    try:
+        policy.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"checkpoint {source} does not fit this run's model: "
+                              f"{_one_line(err)}") from None
+
+
+def _one_line(err: BaseException, limit: int = 300) -> str:
+    """The lines of ``err`` after its first, joined with ``; `` and cut at ``limit``."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    text = "; ".join(lines[1:] or lines)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _is_simulator_failure(err: BaseException) -> bool:
@@ -444,17 +469,33 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
     return run.path
 
 
+def saved_config(run: Any) -> dict[str, Any]:
+    """A run folder's config read with the current schema: keys added to :class:`TrainConfig`
+    since the run was written take their defaults, so an older run still resumes."""
+    raw = run.read_config()
+    try:
+        return TrainConfig.model_validate(raw).model_dump(mode="json")
+    except ValueError:  # not valid any more: compare as written, the check names the keys
+        return raw
+
+
 def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
+    from netmarl.runs import CheckpointError
+
     if not run.exists:
         return False
-    run.check_config_matches(data, ignore=RESUMABLE_KEYS)
+    run.check_config_matches(data, ignore=RESUMABLE_KEYS, saved=saved_config(run))
     loaded = run.load_latest_valid()
     if loaded is None:
         return False
     for path, reason in loaded.skipped:
         print(f"netmarl train: note: skipped unreadable checkpoint {path.name}: {reason}",
               file=sys.stderr)
-    trainer.load_state_dict(loaded.state)
+    try:
+        trainer.load_state_dict(loaded.state, loaded.path)
+    except KeyError as err:
+        raise CheckpointError(f"checkpoint {loaded.path} lacks the entry {err} of a training "
+                              "state") from None
     return True
 
 
