@@ -320,6 +320,23 @@ def test_evaluate_without_a_checkpoint(tmp_path, capsys):
     assert_one_line_error(code, err, "is not a run folder")
 
 
+def test_checkpoint_of_another_model_is_one_line(tmp_path, capsys):
+    mine = RunDir(tiny_run(tmp_path, "mine", steps=60))
+    other = resolve_config("cacc_catchup", "ia2c", {**TINY_OVERRIDES, "total_steps": 60})
+    foreign = RunDir(train(other, tmp_path / "other", progress=False)).latest_checkpoint()
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(foreign))
+    assert_one_line_error(code, err, f"checkpoint {foreign} does not fit this run's model",
+                          "Missing key(s)")
+    torch.save({"policy": {}}, tmp_path / "bare.pt")
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(tmp_path / "bare.pt"))
+    assert_one_line_error(code, err, "is not a netmarl training checkpoint", "'counters'")
+    (mine.checkpoint_dir / "ckpt_0000000090.pt").write_bytes(foreign.read_bytes())
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120", "--run-dir", str(mine.path))
+    assert_one_line_error(code, err, "ckpt_0000000090.pt does not fit this run's model")
+
+
 @pytest.mark.parametrize("content, needle", [
     (None, "not found"),
     ("<net><edge id='e'", "not a valid SUMO network file"),

@@ -105,8 +105,10 @@ def traffic_summary(traffic: list[dict[str, Any]], trips: list[dict[str, Any]]
     return out
 
 
-def _load(run_dir: Path, checkpoint: str | None) -> tuple[Any, Any, int, dict[str, Any]]:
-    from netmarl.runs import RunDir
+def _load(run_dir: Path, checkpoint: str | None
+          ) -> tuple[Any, Any, int, dict[str, Any], Path]:
+    """Run folder, config, trained steps, checkpoint state and the checkpoint's path."""
+    from netmarl.runs import CheckpointError, RunDir
     from netmarl.train import TrainConfig
 
     run = RunDir(run_dir)
@@ -114,13 +116,19 @@ def _load(run_dir: Path, checkpoint: str | None) -> tuple[Any, Any, int, dict[st
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
     cfg = build(TrainConfig, run.read_config(), where=str(run.config_path))
     if checkpoint is not None:
-        state = run.load_checkpoint(checkpoint)
+        state, source = run.load_checkpoint(checkpoint), Path(checkpoint)
     else:
         loaded = run.load_latest_valid()
         if loaded is None:
             raise FileNotFoundError(f"{run.checkpoint_dir} holds no checkpoint to evaluate")
-        state = loaded.state
-    return run, cfg, int(state["counters"]["env_steps"]), state
+        state, source = loaded.state, loaded.path
+    try:
+        steps = int(state["counters"]["env_steps"])
+        state["policy"]
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"checkpoint {source} is not a netmarl training checkpoint "
+                              f"(no {err})") from None
+    return run, cfg, steps, state, source
 
 
 def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
@@ -135,13 +143,15 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
         checkpoint: a checkpoint file (default: the newest that loads).
         record: write the per-step / per-second traffic series.
     """
-    run, cfg, trained_steps, state = _load(Path(run_dir), checkpoint)
+    from netmarl.train import load_policy_state
+
+    run, cfg, trained_steps, state, source = _load(Path(run_dir), checkpoint)
     is_cacc = cfg.scenario.startswith("cacc")
 
     def frozen_policy(env: Any) -> Any:
         policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
                               options=cfg.protocol, seed=cfg.seed)
-        policy.load_state_dict(state["policy"])
+        load_policy_state(policy, state["policy"], source)
         return policy.eval()
 
     generator = torch.Generator().manual_seed(0)  # the reference evaluates with torch seed 0
