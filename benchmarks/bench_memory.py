@@ -99,9 +99,10 @@ def run_and_sample(cmd: list[str], csv_path: Path, interval: float, max_seconds:
         while proc.poll() is None and time.monotonic() - t0 < max_seconds:
             time.sleep(interval)
             steps = last_env_steps(csv_path)
-            if steps is not None:
+            main_rss = rss_mb(proc.pid)
+            if steps is not None and main_rss > 0:  # 0: the run has just exited
                 samples.append(Sample(time.monotonic() - t0, steps, tree_rss_mb(proc.pid),
-                                      rss_mb(proc.pid)))
+                                      main_rss))
     finally:
         if proc.poll() is None:
             proc.terminate()
