@@ -5,8 +5,7 @@ import pytest
 import torch
 
 from netmarl.algos import algorithm_names, build_policy
-from netmarl.algos.a2c import (A2CConfig, A2CLearner, NumericalError, nstep_returns,
-                               spatial_weights, training_rewards)
+from netmarl.algos.a2c import NumericalError, nstep_returns, spatial_weights, training_rewards
 from netmarl.graph import AgentGraph
 from netmarl.train import Trainer, resolve_config
 from tests.helpers import directed_graph, spec_for

@@ -184,16 +184,17 @@ def _stack_tracked(steps: list[Evaluated]) -> Evaluated:
 class Trainer:
     """Train one (scenario, algorithm, seed) run.
 
+    The trainer itself writes nothing; :func:`train` adds the run folder, logs and checkpoints.
+
     Args:
         config: the resolved :class:`TrainConfig`.
-        run_dir: a :class:`netmarl.runs.RunDir` to log and checkpoint into, or None (in memory).
-        progress: show a progress bar.
+        progress: show a progress bar (read by :func:`train`).
     """
 
-    def __init__(self, config: TrainConfig, run_dir: Any = None, progress: bool = False):
+    def __init__(self, config: TrainConfig, progress: bool = False):
         self.config = cfg = config
         torch.set_num_threads(cfg.torch_threads)
-        self.run_dir, self.progress = run_dir, progress
+        self.progress = progress
         B = cfg.num_envs
         self.env = make(cfg.scenario, num_envs=B, mode="train", **cfg.env)
         spec = self.env.spec
