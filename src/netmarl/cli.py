@@ -1,4 +1,5 @@
-"""The ``netmarl`` command line: ``scenarios``, ``algorithms``, ``train``, ``evaluate``.
+"""The ``netmarl`` command line: ``scenarios``, ``algorithms``, ``train``, ``evaluate`` (here)
+and ``sweep``, ``plot``, ``report`` (:mod:`netmarl.experiments.cli`).
 
 Bad input ends in one line on stderr and exit status 2; ``--debug`` shows the traceback.
 """
@@ -33,10 +34,11 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _cmd_algorithms(args: argparse.Namespace) -> int:
     from netmarl.algos import ALGORITHMS, protocol_class
 
+    import importlib
+
     for key in ALGORITHMS:
-        doc = (protocol_class(key).__module__ and
-               __import__(protocol_class(key).__module__, fromlist=["_"]).__doc__ or "")
-        print(f"{key:15s} {doc.strip().splitlines()[0] if doc else ''}")
+        doc = importlib.import_module(protocol_class(key).__module__).__doc__ or ""
+        print(f"{key:15s} {doc.strip().splitlines()[0] if doc.strip() else ''}")
     return 0
 
 
