@@ -7,6 +7,7 @@ Bad input ends in one line on stderr and exit status 2; ``--debug`` shows the tr
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from collections.abc import Callable, Sequence
@@ -164,6 +165,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return COMMANDS[args.command](args)
+    except BrokenPipeError:  # output piped into e.g. `head`, which closed early
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the interpreter's flush
+        return 0
     except (ValueError, FileNotFoundError, RuntimeError, OSError) as err:
         if args.debug:
             raise
