@@ -436,10 +436,10 @@ def test_run_dir_refuses_escapes_from_its_root(tmp_path):
 
 
 @pytest.mark.parametrize("key", ["cache_dir", "work_dir"])
-def test_env_folders_that_are_written_refuse_dotdot(key):
+def test_env_folders_that_are_written_refuse_dotdot(key, tmp_path):
     with pytest.raises(ConfigError, match=f"env.{key}"):
         resolve_config("atsc_grid", "ia2c", {f"env.{key}": "cache/../../etc"})
-    resolve_config("atsc_grid", "ia2c", {f"env.{key}": "/tmp/netmarl-cache"})  # absolute: ok
+    resolve_config("atsc_grid", "ia2c", {f"env.{key}": str(tmp_path / "cache")})  # absolute: ok
 
 
 # ---------------------------------------------------------------------------------------------
