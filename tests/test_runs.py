@@ -286,14 +286,20 @@ def test_lock_held_by_another_process_then_killed(run: RunDir) -> None:
         os.kill(child.pid, signal.SIGKILL)
         child.wait(timeout=10)
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
-        if child.stdout is not None:
-            child.stdout.close()
+        _reap(child)
     with run.lock():  # flock died with the process: no stale lock
         assert run.locked and f"pid={os.getpid()}" in run.lock_path.read_text()
     assert not run.locked
+
+
+
+def _reap(child: subprocess.Popen) -> None:
+    """Kill ``child`` if it still runs and close its pipe (test clean-up)."""
+    if child.poll() is None:
+        child.kill()
+        child.wait()
+    if child.stdout is not None:
+        child.stdout.close()
 
 
 WRITER = textwrap.dedent(
@@ -321,11 +327,7 @@ def test_kill_9_during_checkpoint_writes_leaves_only_complete_files(run: RunDir)
         os.kill(child.pid, signal.SIGKILL)
         child.wait(timeout=10)
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
-        if child.stdout is not None:
-            child.stdout.close()
+        _reap(child)
     assert 1 <= len(run.checkpoints()) <= 3
     for path in run.checkpoints():
         state = run.load_checkpoint(path)

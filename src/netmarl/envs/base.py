@@ -32,7 +32,8 @@ import numpy as np
 
 from netmarl.graph import AgentGraph
 
-__all__ = ["EnvSpec", "BatchedEnv", "EnvStateError", "resolve_seeds", "check_actions"]
+__all__ = ["EnvSpec", "BatchedEnv", "EnvStateError", "resolve_seeds", "check_actions",
+           "ensure_steppable"]
 
 
 class EnvStateError(RuntimeError):
@@ -139,6 +140,16 @@ def check_actions(actions: Any, spec: EnvSpec, num_envs: int) -> np.ndarray:
         raise ValueError(f"action {int(arr[b, i])} of agent {spec.agent_ids[i]!r} (copy {b}) is "
                          f"out of range; valid actions are 0..{spec.action_sizes[i] - 1}")
     return arr.astype(np.int64, copy=False)
+
+
+def ensure_steppable(started: bool, done: np.ndarray) -> None:
+    """Raise :class:`EnvStateError` before a step that the interface forbids: no ``reset`` yet,
+    or a copy that is done (only reachable with ``autoreset=False``)."""
+    if not started:
+        raise EnvStateError("call reset() before step()")
+    if done.any():
+        b = int(np.flatnonzero(done)[0])
+        raise EnvStateError(f"copy {b} is done; call reset() before stepping it again")
 
 
 class BatchedEnv(ABC):

@@ -29,7 +29,8 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from netmarl.config import StrictModel, build
-from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError, check_actions, resolve_seeds
+from netmarl.envs.base import (BatchedEnv, EnvSpec, check_actions, ensure_steppable,
+                               resolve_seeds)
 from netmarl.graph import AgentGraph
 
 __all__ = ["CACCConfig", "CACCEnv", "make_cacc", "ACTION_GAINS", "ovm_speed"]
@@ -189,11 +190,7 @@ class CACCEnv(BatchedEnv):
         Returns:
             ``obs [B, N, 5]``, ``reward [B, N]``, ``done [B]``, ``info`` (see ``envs.base``).
         """
-        if not self._started:
-            raise EnvStateError("call reset() before step()")
-        if self._done.any():
-            b = int(np.flatnonzero(self._done)[0])
-            raise EnvStateError(f"copy {b} is done; call reset() before stepping it again")
+        ensure_steppable(self._started, self._done)
         a = check_actions(actions, self.spec, self.num_envs)
         cfg, dt, rows = self.config, self.config.control_interval, self._rows
         h, v = self._h, self._v

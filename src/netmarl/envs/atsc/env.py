@@ -21,7 +21,8 @@ from netmarl.envs.atsc.layout import Layout, grid_layout, monaco_layout
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.sim import CopyFiles, _Handle
 from netmarl.envs.atsc.workers import LocalCopies, WorkerPool
-from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError, check_actions, resolve_seeds
+from netmarl.envs.base import (BatchedEnv, EnvSpec, EnvStateError, check_actions,
+                               ensure_steppable, resolve_seeds)
 from netmarl.graph import AgentGraph
 
 __all__ = ["ATSCEnv", "scenario_parts"]
@@ -137,11 +138,7 @@ class ATSCEnv(BatchedEnv):
             ``info`` with ``global_reward``, ``episode_seed``, ``step``, ``final_obs``.
         """
         self._check_open()
-        if not self._started:
-            raise EnvStateError("call reset() before step()")
-        if self._done.any():
-            b = int(np.flatnonzero(self._done)[0])
-            raise EnvStateError(f"copy {b} is done; call reset() before stepping it again")
+        ensure_steppable(self._started, self._done)
         a = check_actions(actions, self.spec, self.num_envs)
         out = self._copies.call("step", {b: (a[b],) for b in range(self.num_envs)})
         obs = np.stack([out[b][0] for b in range(self.num_envs)])  # [B, N, S_max]
