@@ -75,6 +75,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     for flag, key in ((args.steps, "total_steps"), (args.seed, "seed"), (args.envs, "num_envs")):
         if flag is not None:
             overrides[key] = flag
+    if args.compile:
+        overrides["compile"] = True
     cfg = resolve_config(args.scenario, args.algo, overrides)
     run_dir = run_dir or default_run_dir(cfg, _plain_path("--root", args.root))
     path = train(cfg, run_dir, fresh=args.fresh, progress=not args.no_progress)
@@ -138,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--run-dir", help="run folder (default ROOT/<scenario>/<algo>/seed<k>)")
     tr.add_argument("--root", default="runs", help="runs root for the default folder")
     tr.add_argument("--fresh", action="store_true", help="wipe the run folder and start over")
+    tr.add_argument("--compile", action="store_true",
+                    help="torch.compile the rollout step and the update (faster; about a "
+                    "minute of compilation first; needs a C++ compiler)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev = sub.add_parser("evaluate", help="evaluate a trained run on held-out seeds")
     ev.add_argument("run_dir", nargs="?", help="a run folder written by `netmarl train`")

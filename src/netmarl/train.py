@@ -61,6 +61,10 @@ class TrainConfig(StrictModel):
     reuse_rollout_graph: bool | None = Field(
         None, description="train on the rollout's own autograd graph instead of recomputing the "
         "batch (same gradients); None: only when num_envs >= 4, where it is faster")
+    compile: bool = Field(
+        False, description="run the rollout step and the update through torch.compile "
+        "(inductor, needs a C++ compiler): several times faster per step, about a minute of "
+        "compilation at start; results equal eager up to float rounding")
 
     @model_validator(mode="after")
     def _check(self) -> TrainConfig:
@@ -202,6 +206,9 @@ class Trainer:
                                    options=cfg.protocol, seed=cfg.seed)
         self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
                                   cfg.total_steps)
+        if cfg.compile:
+            self.policy.enable_compile()
+            self.learner.enable_compile()
         self.buffer = RolloutBuffer(cfg.a2c.batch_size, B, spec.n_agents, spec.obs_dim,
                                     spec.n_actions)
         self.generator = torch.Generator().manual_seed(cfg.seed + 7919)

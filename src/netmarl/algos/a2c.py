@@ -133,6 +133,7 @@ class A2CLearner:
                                              alpha=config.rms_alpha, eps=config.rms_eps,
                                              foreach=True)
         self.weights = spatial_weights(distances, config.coop_gamma)  # [N, N]
+        self._recompute_terms = None
 
     def set_progress(self, env_steps: int) -> float:
         """Apply the learning-rate schedule for ``env_steps`` done; returns the rate."""
@@ -205,6 +206,10 @@ class A2CLearner:
                     f"parameter {name} has {int(bad.sum())} non-finite values (e.g. {first}) "
                     f"after the update at env step {step}; the last checkpoint is kept")
 
+    def enable_compile(self) -> None:
+        """Compile the recomputed forward pass and its backward with ``torch.compile``."""
+        self._recompute_terms = torch.compile(self._loss_tensors, dynamic=False)
+
     def recompute(self, batch: Batch) -> Evaluated:
         """Re-run the batch from its start state (all agents, all steps) with autograd."""
         T, B, N = batch.actions.shape
@@ -216,7 +221,20 @@ class A2CLearner:
     def losses(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,
                tracked: Evaluated | None = None
                ) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
-        """Policy, value, entropy and protocol losses: per-agent means, summed over agents."""
+        """Policy, value, entropy and protocol losses: per-agent means, summed over agents.
+
+        Returns the loss terms (with autograd history) and scalar logs.
+        """
+        if tracked is None and self._recompute_terms is not None:
+            terms, logs = self._recompute_terms(batch, returns, advantages, None)
+        else:
+            terms, logs = self._loss_tensors(batch, returns, advantages, tracked)
+        return terms, {k: float(v) for k, v in logs.items()}
+
+    def _loss_tensors(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,
+                      tracked: Evaluated | None
+                      ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """:meth:`losses` on tensors only (what :meth:`enable_compile` compiles)."""
         cfg = self.config
         T, B, N = batch.actions.shape
         ev = tracked if tracked is not None else self.recompute(batch)
@@ -230,5 +248,5 @@ class A2CLearner:
         aux_loss, logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
         if aux_loss.requires_grad:
             terms["imag_loss"] = aux_loss
-        logs["entropy"] = float(ev.entropy.detach().mean())
+        logs["entropy"] = ev.entropy.detach().mean()
         return terms, logs

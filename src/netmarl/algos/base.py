@@ -174,8 +174,9 @@ class CommProtocol(nn.Module):
         raise NotImplementedError
 
     def auxiliary_loss(self, aux: dict[str, torch.Tensor], batch: Any
-                       ) -> tuple[torch.Tensor, dict[str, float]]:
-        """Extra loss terms (ImagComm's imagination loss); zero for most protocols.
+                       ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Extra loss terms (ImagComm's imagination loss) and scalar logs (0-d tensors, no
+        Python floats: the loss may run inside ``torch.compile``); zero for most protocols.
 
         Args:
             aux: per-step auxiliary outputs of :meth:`message`, stacked over time ``[T, ...]``.

@@ -110,7 +110,7 @@ class ImagComm(NeurComm):
         return x.view(n, t, b, -1)
 
     def auxiliary_loss(self, aux: dict[str, torch.Tensor], batch: Any
-                       ) -> tuple[torch.Tensor, dict[str, float]]:
+                       ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """alpha * sum_i RMSE_i over every prediction whose target lies inside the batch."""
         preds = aux["imagined"]  # [T, k, N, B, F]
         targets = self.imagination_targets(batch.next_obs)  # [N, T, B, F]
@@ -129,10 +129,10 @@ class ImagComm(NeurComm):
         rmse = torch.sqrt(sq_sum / count.clamp(min=1) + 1e-12)  # [N]
         loss = self.options.imag_weight * rmse.sum()
         with torch.no_grad():
-            logs = {"imag_rmse": float(rmse.mean()),
-                    "imag_sse": float(sq_sum.sum() / count.clamp(min=1).mean()),
-                    "imag_target_var": float(targets.reshape(self.ctx.n_agents, -1,
-                                                             targets.shape[-1]).var(dim=1).mean())}
+            logs = {"imag_rmse": rmse.mean(),
+                    "imag_sse": sq_sum.sum() / count.clamp(min=1).mean(),
+                    "imag_target_var": targets.reshape(self.ctx.n_agents, -1,
+                                                       targets.shape[-1]).var(dim=1).mean()}
         return loss, logs
 
     @staticmethod

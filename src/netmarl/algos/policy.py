@@ -98,6 +98,14 @@ class NetworkedPolicy(nn.Module):
                                     generator=g)
         sizes = torch.as_tensor(ctx.spec.action_sizes)
         self.register_buffer("_last_action", (sizes - 1)[:, None], persistent=False)  # [N, 1]
+        self._compiled_step = None
+
+    def enable_compile(self) -> None:
+        """Run every rollout step through ``torch.compile`` (inductor; needs a C++ compiler).
+
+        Same results as eager up to float rounding; the first steps pay the compilation.
+        """
+        self._compiled_step = torch.compile(self._decide_tensors, dynamic=False)
 
     # ------------------------------------------------------------------ recurrent trunk
     def initial_state(self, num_envs: int) -> State:
@@ -121,18 +129,25 @@ class NetworkedPolicy(nn.Module):
         enc = self.protocol.encode(to_agent_first(obs), to_agent_first(fingerprints))
         static_w = self.lstm.weight_ih_blocks[0]
         static_gates = torch.baddbmm(self.lstm.bias, enc.static, static_w).view(N, T, B, -1)
-        extras = {k: v.view(N, T, B, *v.shape[2:]) for k, v in enc.extras.items()}
+        # unbind, not static_gates[:, t]: one backward node stacks the T step gradients, where
+        # T selects would each zero-fill and add a gradient of the full [N, T, B, 4H] tensor.
+        gate_steps = static_gates.unbind(1)  # T x [N, B, 4H]
+        extras = {k: v.view(N, T, B, *v.shape[2:]).unbind(1)  # name -> T x [N, B, *]
+                  for k, v in enc.extras.items()}
         keep = (~first).to(obs.dtype)[:, None, :, None]  # [T, 1, B, 1]
-        starts = first.any(dim=1).tolist()  # zero the state only where an episode starts
+        # Eager: zero the state only where an episode starts (fewer tiny ops). Compiled: always
+        # (the multiply fuses away, and a data-dependent branch would split the graph).
+        always = torch.compiler.is_compiling()
+        starts = None if always else first.any(dim=1).tolist()
         dyn_w = self._dynamic_weight()
         h, c = state
         hiddens, aux_steps = [], []
         for t in range(T):
-            if starts[t]:
+            if always or starts[t]:
                 h, c = h * keep[t], c * keep[t]
-            gates = static_gates[:, t]
+            gates = gate_steps[t]
             if self.protocol.dynamic_size:
-                dyn, aux = self.protocol.message({k: v[:, t] for k, v in extras.items()}, h)
+                dyn, aux = self.protocol.message({k: v[t] for k, v in extras.items()}, h)
                 gates = torch.baddbmm(gates, dyn, dyn_w)
                 aux_steps.append(aux)
             h, c = self.lstm(None, (h, c), gates_x=gates)
@@ -173,22 +188,40 @@ class NetworkedPolicy(nn.Module):
     def _decide(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
                 state: State, generator: torch.Generator | None, greedy: bool
                 ) -> tuple[ActStep, Evaluated]:
-        out = self.unroll(obs[None], fingerprints[None], first[None], state)
+        # The uniform draw stays outside the (optionally compiled) step: one generator stream.
+        u = None if greedy else torch.rand(self.ctx.n_agents, obs.shape[0], 1,
+                                           generator=generator)  # [N, B, 1]
+        fn = self._compiled_step or self._decide_tensors
+        actions, probs, chosen, value, entropy, h, c, aux = fn(obs, fingerprints, first,
+                                                               state[0], state[1], u)
+        step = ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.detach().T,
+                       value.detach().T, (h, c))  # state keeps its graph (BPTT)
+        return step, Evaluated(chosen, entropy, value, aux)
+
+    def _decide_tensors(self, obs: torch.Tensor, fingerprints: torch.Tensor,
+                        first: torch.Tensor, h: torch.Tensor, c: torch.Tensor,
+                        u: torch.Tensor | None) -> tuple:
+        """One step on tensors only (what :meth:`compile` compiles).
+
+        ``u [N, B, 1]`` uniforms for inverse-CDF sampling, or None for the arg-max. Returns
+        ``actions [N, B]``, ``probs [N, B, A]``, ``log_prob, value, entropy [N, B]``, the new
+        ``h, c [N, B, H]`` and the protocol's auxiliary outputs of this step.
+        """
+        out = self.unroll(obs[None], fingerprints[None], first[None], (h, c))
         logp = self.log_probs(out.hidden)  # [N, B, A]
         with torch.no_grad():
             probs = logp.exp()
-            if greedy:
+            if u is None:
                 actions = probs.argmax(dim=-1)  # [N, B]
             else:  # inverse-CDF sampling: one uniform per agent and copy
-                u = torch.rand(probs.shape[:2] + (1,), generator=generator)  # [N, B, 1]
                 actions = (probs.cumsum(dim=-1) < u).sum(dim=-1)
                 actions = torch.minimum(actions, self._last_action)  # rounding guard
         value = self.values(out.hidden, actions.T)  # [N, B]
         chosen = logp.gather(-1, actions[..., None]).squeeze(-1)  # [N, B]
         entropy = _entropy(logp.exp() if torch.is_grad_enabled() else probs, logp)
-        step = ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.detach().T,
-                       value.detach().T, out.state)  # state keeps its graph (BPTT)
-        return step, Evaluated(chosen, entropy, value, {k: v[0] for k, v in out.aux.items()})
+        h_new, c_new = out.state
+        return (actions, probs, chosen, value, entropy, h_new, c_new,
+                {k: v[0] for k, v in out.aux.items()})
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,

@@ -1,0 +1,41 @@
+"""``compile: true`` trains like eager: same actions, parameters equal up to float rounding."""
+
+import shutil
+
+import pytest
+import torch
+
+from netmarl.train import Trainer, resolve_config
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(shutil.which("c++") is None and shutil.which("g++") is None,
+                       reason="torch.compile (inductor) needs a C++ compiler"),
+]
+
+
+def _trainer(compile_: bool, reuse: bool) -> Trainer:
+    over = {"num_envs": 2, "a2c.batch_size": 5, "a2c.hidden": 16, "log_test_episodes": False,
+            "reuse_rollout_graph": reuse, "compile": compile_}
+    return Trainer(resolve_config("cacc_catchup", "imagcomm", over))
+
+
+@pytest.mark.parametrize("reuse", [False, True], ids=["recompute", "rollout-graph"])
+def test_compiled_training_matches_eager(reuse):
+    eager, compiled = _trainer(False, reuse), _trainer(True, reuse)
+    for _ in range(3):
+        eager.iteration()
+        compiled.iteration()
+        # the same sampled actions: the uniform draws stay outside the compiled step
+        torch.testing.assert_close(compiled.buffer.actions, eager.buffer.actions)
+        for key in ("imag_loss", "value_loss", "entropy"):
+            assert compiled._last_logs[key] == pytest.approx(eager._last_logs[key], rel=1e-4)
+    params = dict(eager.policy.named_parameters())
+    padded = 0
+    for name, p in compiled.policy.named_parameters():
+        torch.testing.assert_close(p, params[name], atol=1e-5, rtol=1e-4, msg=name)
+        # padded weights (end vehicles have one neighbour, not two) stay exactly zero
+        zero = params[name] == 0
+        assert (p[zero] == 0).all(), name
+        padded += int(zero.sum())
+    assert padded > 0
