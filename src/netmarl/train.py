@@ -36,7 +36,9 @@ TRAIN_FIELDS = ["episode", "env_steps", "updates", "seed", "episode_steps", "tra
                 "value_loss", "entropy_loss", "entropy", "imag_loss", "imag_rmse",
                 "imag_target_var", "grad_norm", "lr", "steps_per_s", "wall_s", "env_restarts"]
 #: config keys a resumed run may change: they do not change what is computed
-RESUMABLE_KEYS = frozenset({"total_steps", "max_env_restarts"})
+#: config keys a resumed run may change: the budget, fault tolerance, and settings that change
+#: neither the training data nor its random streams (test-episode logging, compilation)
+RESUMABLE_KEYS = frozenset({"total_steps", "max_env_restarts", "log_test_episodes", "compile"})
 
 
 class TrainConfig(StrictModel):
@@ -448,8 +450,8 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
           progress: bool = True, stop_after_updates: int | None = None) -> Path:
     """Train (or resume) the run of ``config`` in ``run_dir``; returns the run folder.
 
-    An existing run folder resumes from its newest loadable checkpoint (its config must match;
-    only ``total_steps`` and ``max_env_restarts`` may change); ``fresh=True`` wipes it first. Checkpoints are written every
+    An existing run folder resumes from its newest loadable checkpoint (its config must match
+    except for :data:`RESUMABLE_KEYS`); ``fresh=True`` wipes it first. Checkpoints are written every
     ``checkpoint_every`` updates (postponed to the next point where resume is exact) and at the
     end. ``stop_after_updates`` stops early, for tests and smoke runs.
     """
