@@ -325,11 +325,11 @@ def point_state(point: SweepPoint) -> str:
 
 def _check_config(point: SweepPoint, cfg: Any) -> None:
     from netmarl.runs import RunDir
-    from netmarl.train import saved_config
+    from netmarl.train import RESUMABLE_KEYS, saved_config
 
     run = RunDir(point.run_dir)
     if run.exists:
-        run.check_config_matches(cfg.model_dump(mode="json"), ignore={"total_steps"},
+        run.check_config_matches(cfg.model_dump(mode="json"), ignore=RESUMABLE_KEYS,
                                  saved=saved_config(run))
 
 
