@@ -381,3 +381,18 @@ def test_plot_and_report_from_the_tiny_sweep(swept, tmp_path, capsys):
     assert "![fig3_learning_curves](figures/fig3_learning_curves.png)" in text
     variants = section(text, "## Sweep variants")
     assert "ImagComm (imag_weight=10) | 10.000 |" in variants
+
+
+def test_cacc_curve_uses_test_episodes_only_when_every_episode_has_one(tmp_path):
+    from netmarl.experiments.collect import collect_tables
+
+    root = tmp_path / "runs"
+    full = write_run(root, "cacc_catchup", "ia2c", 0, {"mean_reward": -10.0}, curve=0)
+    partial = write_run(root, "cacc_catchup", "ia2c", 1, {"mean_reward": -10.0}, curve=0)
+    header = "episode,env_steps,train_reward,test_reward,imag_rmse\n"
+    (full / "train.csv").write_text(header + "1,60,-500,-50,\n2,120,-400,-40,\n")
+    (partial / "train.csv").write_text(header + "1,60,-500,-50,\n2,120,-400,,\n")
+    curves = collect_tables(root)["curves"]
+    last = {row["seed"]: row["reward"] for row in curves if row["episode"] == 2}
+    assert last[0] == pytest.approx(-45.0)  # moving average of the two test episodes
+    assert last[1] == pytest.approx(-450.0)  # training episodes throughout, never a mix

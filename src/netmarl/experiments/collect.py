@@ -152,10 +152,13 @@ def _curve_rows(run: Run) -> Rows:
     cols = _read_csv_columns(run.path / "train.csv")
     if "env_steps" not in cols or cols["env_steps"].size == 0:
         return []
+    # CACC: the greedy test episode after each training episode (the reference's curve), but
+    # only when the run logged one for every episode; else the training episodes throughout,
+    # so that one curve never switches between the two.
     test = cols.get("test_reward")
     reward = cols["train_reward"].copy()
-    if test is not None and np.isfinite(test).any():
-        reward = np.where(np.isfinite(test), test, reward)  # CACC: the greedy test episode
+    if test is not None and np.isfinite(test).all():
+        reward = test.copy()
     ma, sd = moving_average(reward, CURVE_WINDOW), moving_std(reward, CURVE_WINDOW)
     imag = cols.get("imag_rmse")
     imag_ok = imag is not None and np.isfinite(imag).all()
