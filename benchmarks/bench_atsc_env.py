@@ -15,13 +15,15 @@ For each scenario it measures, in the same run:
   rest is the environment's own overhead).
 
 With ``--train`` it also times NeurComm training (rollout + update, the paper's T_B = 120) on the
-same settings, as control steps per second.
+same settings, as control steps per second. ``--grid-scaling`` instead measures the cost per
+agent-step of the environment and of NeurComm training on 3x3, 5x5, 7x7 and 10x10 grids.
 
 Usage::
 
     python benchmarks/bench_atsc_env.py                    # full 3600 s episodes
     python benchmarks/bench_atsc_env.py --short            # 900 s episodes (quick check)
     python benchmarks/bench_atsc_env.py --short --train    # plus NeurComm training steps/s
+    python benchmarks/bench_atsc_env.py --grid-scaling     # grid sizes 3x3 .. 10x10
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -129,11 +131,69 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
     return {"wall_s": wall, "train_steps_per_s": iters * steps / wall}
 
 
+def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
+    """Cost per agent-step as the grid grows (n x n intersections, libsumo, B = 1).
+
+    For each size: the environment alone (random actions, one episode) and NeurComm training
+    (whole iterations of T_B = 120 over the same episode length). The demand follows the grid's
+    flow groups (``netmarl.envs.atsc.grid``), so bigger grids also carry more vehicles.
+    """
+    rows = []
+    for n in sizes:
+        over = {"n_rows": n, "n_cols": n}
+        env = make("atsc_grid", num_envs=1, episode_seconds=seconds, autoreset=False, **over)
+        try:
+            sizes_ = np.asarray(env.spec.action_sizes)
+            rng = np.random.default_rng(0)
+            env.reset(seed=10000)
+            t0 = time.perf_counter()
+            for _ in range(env.spec.episode_steps):
+                env.step(rng.integers(0, sizes_, (1, env.spec.n_agents)))
+            env_sps = env.spec.episode_steps / (time.perf_counter() - t0)
+        finally:
+            env.close()
+        from netmarl.train import Trainer, resolve_config
+
+        cfg = resolve_config("atsc_grid", "neurcomm", {
+            "env.episode_seconds": seconds, "env.n_rows": n, "env.n_cols": n,
+            "log_test_episodes": False})
+        trainer = Trainer(cfg)
+        try:
+            iters = max(1, (seconds // 5) // cfg.a2c.batch_size)
+            t0 = time.perf_counter()
+            for _ in range(iters):
+                trainer.iteration()
+            train_sps = iters * cfg.a2c.batch_size / (time.perf_counter() - t0)
+        finally:
+            trainer.close()
+        agents = n * n
+        rows.append({"grid": f"{n}x{n}", "n_agents": agents, "env_steps_per_s": env_sps,
+                     "train_steps_per_s": train_sps,
+                     "env_us_per_agent_step": 1e6 / env_sps / agents,
+                     "train_us_per_agent_step": 1e6 / train_sps / agents})
+        print(json.dumps(rows[-1]), flush=True)
+    x = np.log([r["n_agents"] for r in rows])
+    out = {"episode_seconds": seconds, "rows": rows}
+    for key in ("env_us_per_agent_step", "train_us_per_agent_step"):
+        out[f"loglog_slope_{key}"] = float(np.polyfit(x, np.log([r[key] for r in rows]), 1)[0])
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="900 s episodes instead of 3600 s")
     parser.add_argument("--train", action="store_true", help="also time NeurComm training")
+    parser.add_argument("--grid-scaling", action="store_true",
+                        help="only the grid-size scaling (3x3, 5x5, 7x7, 10x10; 600 s episodes)"
+                        " to benchmarks/results/atsc_scaling.json")
     args = parser.parse_args()
+    if args.grid_scaling:
+        res = grid_scaling((3, 5, 7, 10), 600)
+        res.update(sumo_version=sumo_version(), machine=platform.platform())
+        out = RESULTS.with_name("atsc_scaling.json")
+        out.write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {out}")
+        return
     seconds = 900 if args.short else 3600
     rows, floors = [], {}
     for scenario in ("atsc_grid", "atsc_monaco"):

@@ -55,21 +55,33 @@ def trainer_for(scenario: str, algo: str, B: int, **extra: Any) -> Trainer:
     return Trainer(resolve_config(scenario, algo, over))
 
 
-def training_rate(scenario: str, algo: str, B: int, updates: int, **extra: Any) -> float:
-    """Env steps per second of the full loop (rollout + update), after one warm-up update."""
+def training_rates(scenario: str, algo: str, B: int, updates: int, reps: int = 1,
+                   **extra: Any) -> list[float]:
+    """Env steps per second of the full loop (rollout + update): ``reps`` timed stretches of
+    ``updates`` iterations on one trainer, after two warm-up iterations (with ``compile``,
+    they include the compilation)."""
     tr = trainer_for(scenario, algo, B, **extra)
-    tr.iteration()
-    start, t0 = tr.env_steps, time.perf_counter()
-    for _ in range(updates):
+    for _ in range(2):
         tr.iteration()
-    rate = (tr.env_steps - start) / (time.perf_counter() - t0)
+    rates = []
+    for _ in range(reps):
+        start, t0 = tr.env_steps, time.perf_counter()
+        for _ in range(updates):
+            tr.iteration()
+        rates.append((tr.env_steps - start) / (time.perf_counter() - t0))
     tr.close()
-    return rate
+    return rates
 
 
-def compute_floor(scenario: str, algo: str, B: int, updates: int) -> float:
+def training_rate(scenario: str, algo: str, B: int, updates: int, **extra: Any) -> float:
+    """One stretch of :func:`training_rates`."""
+    return training_rates(scenario, algo, B, updates, 1, **extra)[0]
+
+
+def compute_floors(scenario: str, algo: str, B: int, updates: int, reps: int = 1,
+                   **extra: Any) -> list[float]:
     """Env steps per second of the bare batched forward + backward on random tensors."""
-    tr = trainer_for(scenario, algo, B, reuse_rollout_graph=False)
+    tr = trainer_for(scenario, algo, B, reuse_rollout_graph=False, **extra)
     tr.collect()
     batch = tr.buffer.batch(tr._bootstrap, tr._start_state)
     batch.obs.normal_()
@@ -82,12 +94,14 @@ def compute_floor(scenario: str, algo: str, B: int, updates: int) -> float:
         del grads
 
     once()
-    t0 = time.perf_counter()
-    for _ in range(updates):
-        once()
-    steps = updates * tr.config.a2c.batch_size * B
+    rates = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(updates):
+            once()
+        rates.append(updates * tr.config.a2c.batch_size * B / (time.perf_counter() - t0))
     tr.close()
-    return steps / (time.perf_counter() - t0)
+    return rates
 
 
 def breakdown(scenario: str, algo: str, B: int, updates: int) -> dict[str, float]:
@@ -127,7 +141,35 @@ def breakdown(scenario: str, algo: str, B: int, updates: int) -> dict[str, float
     return out
 
 
+def profile_top_ops(scenario: str, algo: str, B: int, updates: int, top: int = 8
+                    ) -> list[dict[str, Any]]:
+    """The operators with the most self CPU time over ``updates`` training iterations
+    (``torch.profiler``), as shares of the profiled total: where the time goes inside torch."""
+    from torch.profiler import ProfilerActivity, profile
+
+    tr = trainer_for(scenario, algo, B)
+    tr.iteration()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(updates):
+            tr.iteration()
+    tr.close()
+    events = [e for e in prof.key_averages() if e.self_cpu_time_total > 0]
+    total = sum(e.self_cpu_time_total for e in events)
+    events.sort(key=lambda e: e.self_cpu_time_total, reverse=True)
+    return [{"op": e.key, "share": e.self_cpu_time_total / total, "calls": e.count,
+             "us_per_call": e.self_cpu_time_total / e.count} for e in events[:top]]
+
+
 # ---------------------------------------------------------------------------- suites
+#: batch sizes of the training table: 1 is the paper's setting; the largest is the best here
+TRAIN_BATCHES = (1, 16, 64)
+
+
+def case_key(scenario: str, algo: str, B: int, compiled: bool, threads: int = 1) -> str:
+    return (f"{scenario}/{algo}/B={B}" + (" compiled" if compiled else "")
+            + (f" threads={threads}" if threads > 1 else ""))
+
+
 def run_training_suite(quick: bool) -> dict[str, Any]:
     reps = 3 if quick else 5
     upd = 8 if quick else 25
@@ -137,18 +179,29 @@ def run_training_suite(quick: bool) -> dict[str, Any]:
     for B in (1, 4, 16, 64):
         res["cacc_env"][f"B={B}"] = repeat(lambda: cacc_env_rate(B, 400 if quick else 2000),
                                            reps)
-    for scenario in scenarios:
-        for algo in algos:
-            for B in (1, 16):
-                key = f"{scenario}/{algo}/B={B}"
-                res["training"][key] = repeat(
-                    lambda: training_rate(scenario, algo, B, max(2, upd // (4 if B > 1 else 1))),
-                    reps)
-                res["floor"][key] = repeat(lambda: compute_floor(scenario, algo, B, upd), reps)
+    cases = [(sc, algo, B, False, 1) for sc in scenarios for algo in algos
+             for B in TRAIN_BATCHES]
+    # torch.compile (about a minute of compilation per case, cached on disk afterwards)
+    cases += [("cacc_catchup", algo, B, True, 1) for algo in ("neurcomm", "imagcomm")
+              for B in ((1,) if quick else (1, 16))]
+    # both cores of a 2-core machine for one large batch
+    cases += [("cacc_catchup", algo, 64, False, 2) for algo in ("neurcomm", "imagcomm")]
+    for scenario, algo, B, compiled, threads in cases:
+        key = case_key(scenario, algo, B, compiled, threads)
+        extra: dict[str, Any] = {"compile": True} if compiled else {}
+        if threads > 1:
+            extra["torch_threads"] = threads
+        iters = max(2, upd // (1 if B == 1 else 4 if B == 16 else 8))
+        res["training"][key] = stats(training_rates(scenario, algo, B, iters, reps, **extra))
+        if B < 64:
+            res["floor"][key] = stats(compute_floors(scenario, algo, B, upd, reps, **extra))
     for algo in ("neurcomm", "imagcomm"):
         for B in (1, 16):
             res["breakdown"][f"cacc_catchup/{algo}/B={B}"] = breakdown("cacc_catchup", algo, B,
                                                                       upd)
+    res["profile"] = {f"cacc_catchup/neurcomm/B={B}": profile_top_ops("cacc_catchup", "neurcomm",
+                                                                      B, 4)
+                      for B in (1, 16)}
     res["peak_rss_mb"] = peak_rss_mb()
     return res
 

@@ -56,6 +56,16 @@ def run_atsc(quick: bool) -> dict | None:
     return json.loads((HERE / "results" / "atsc_env.json").read_text())
 
 
+def run_atsc_scaling() -> dict | None:
+    args = [sys.executable, str(HERE / "bench_atsc_env.py"), "--grid-scaling"]
+    try:
+        subprocess.run(args, check=True, cwd=ROOT, timeout=3600)
+    except (subprocess.SubprocessError, OSError) as err:
+        print(f"ATSC grid-scaling benchmark failed: {err}")
+        return None
+    return json.loads((HERE / "results" / "atsc_scaling.json").read_text())
+
+
 def fmt(s: dict) -> str:
     return f"{s['median']:,.0f} ({s['min']:,.0f}-{s['max']:,.0f})"
 
@@ -65,7 +75,8 @@ def markdown(res: dict) -> str:
     lines = [
         "# Benchmarks", "",
         f"Measured {res['machine']['date']} on {res['machine']['platform']}, "
-        f"{res['machine']['cpus']} CPUs, torch {res['machine']['torch']}, one torch thread, "
+        f"{res['machine']['cpus']} CPUs, torch {res['machine']['torch']}, one torch thread "
+        "unless a case says threads=2, "
         f"{'quick' if res['quick'] else 'full'} mode. Figures are medians of "
         "repetitions (min-max in brackets). Regenerate with `make bench` (or `make bench-quick`)"
         "; raw numbers are in `benchmarks/results/`.", "",
@@ -74,18 +85,26 @@ def markdown(res: dict) -> str:
         "given in the issue that asked for this suite; not re-run here.", "",
         "| figure | reference |", "|---|---|",
         *[f"| {k} | {v:,} |" for k, v in REFERENCE.items()], "",
+        *targets_markdown(res), "",
         "## CACC environment alone (random actions, platoon-steps/s)", "",
         "| B | platoon-steps/s | x reference (6,000) |", "|---|---|---|",
         *[f"| {k[2:]} | {fmt(v)} | {v['median'] / 6000:.0f}x |"
           for k, v in tr["cacc_env"].items()], "",
         "## Training throughput (env steps/s, rollout + update) and the compute floor", "",
         "The floor is the bare batched forward + backward of the same networks on random "
-        "tensors (no environment, no rollout).", "",
+        "tensors (no environment, no rollout), in the same mode (eager or compiled). From "
+        "B = 4 on, training reuses the rollout's autograd graph instead of recomputing the "
+        "batch, so it can beat this floor. `compiled`: `compile: true` (torch.compile, "
+        "inductor); its one-off compilation (about 1-2 minutes, then cached on disk) is "
+        "excluded.", "",
         "| scenario / algorithm / B | training | floor | training / floor |",
         "|---|---|---|---|",
     ]
     for key, v in tr["training"].items():
-        floor = tr["floor"][key]
+        floor = tr["floor"].get(key)
+        if floor is None:
+            lines.append(f"| {key} | {fmt(v)} | not measured | |")
+            continue
         lines.append(f"| {key} | {fmt(v)} | {fmt(floor)} | "
                      f"{v['median'] / floor['median']:.2f} |")
     lines += ["", "## Where the time goes (share of wall time per training iteration)", "",
@@ -95,6 +114,12 @@ def markdown(res: dict) -> str:
         lines.append(f"| {key} | {b['env']:.0%} | {b['act']:.0%} | {b['update_forward']:.0%} | "
                      f"{b['backward']:.0%} | {b['optimizer']:.0%} | {b['other']:.0%} | "
                      f"{b['steps_per_s']:,.0f} |")
+    for key, ops in tr.get("profile", {}).items():
+        lines += ["", f"Top operators by self CPU time, {key} (torch.profiler over whole "
+                  "training iterations; the profiler adds its own overhead per call):", "",
+                  "| operator | share | calls | us per call |", "|---|---|---|---|"]
+        lines += [f"| `{o['op']}` | {o['share']:.0%} | {o['calls']:,} | {o['us_per_call']:.1f} |"
+                  for o in ops]
     lines += ["", f"Peak RSS of the training benchmark process: {tr['peak_rss_mb']:.0f} MB.", "",
               "## Scaling in the number of agents (CACC, NeurComm)", "",
               "| B | N | env steps/s | us per env step | us per agent-step |",
@@ -107,9 +132,129 @@ def markdown(res: dict) -> str:
                      f"{block['loglog_slope_per_agent_step']:+.2f} | | |")
     lines += ["", "A negative slope means the cost per agent-step falls as N grows (agents are "
               "batched).", ""]
+    lines += atsc_scaling_markdown(res.get("atsc_scaling"))
+    lines += before_after_markdown(res.get("before_after"))
     if res.get("atsc"):
         lines += atsc_markdown(res["atsc"])
     return "\n".join(lines) + "\n"
+
+
+def batch_of(key: str) -> int:
+    """``"cacc_catchup/neurcomm/B=16 compiled"`` -> 16."""
+    return int(key.split("B=")[1].split()[0])
+
+
+def best(training: dict, prefix: str, batch: int | None = None) -> tuple[str, float]:
+    """The fastest training case whose key starts with ``prefix`` (at ``batch``, if given)."""
+    cases = {k: v["median"] for k, v in training.items()
+             if k.startswith(prefix) and (batch is None or batch_of(k) == batch)}
+    key = max(cases, key=cases.get)
+    return key, cases[key]
+
+
+def targets_markdown(res: dict) -> list[str]:
+    """The targets of issue 5 against this run's figures."""
+    tr, ref = res["training"]["training"], 44.0
+    lines = ["## Targets (issue 5)", "",
+             "CACC figures against the reference's NeurComm training rate (44 env steps/s); "
+             "ImagComm is not in the reference code base and is held to the same number.", "",
+             "| target | measured | x reference | met |", "|---|---|---|---|"]
+    for algo in ("neurcomm", "imagcomm"):
+        prefix = f"cacc_catchup/{algo}/"
+        k1, v1 = best(tr, prefix, batch=1)
+        kb, vb = best(tr, prefix)
+        lines.append(f"| {algo} training at B = 1 >= 20x | {v1:,.0f} steps/s ({k1}) | "
+                     f"{v1 / ref:.1f}x | {'yes' if v1 / ref >= 20 else 'no'} |")
+        lines.append(f"| {algo} training at the best B >= 200x | {vb:,.0f} steps/s ({kb}) | "
+                     f"{vb / ref:.0f}x | {'yes' if vb / ref >= 200 else 'no'} |")
+    atsc = res.get("atsc")
+    if atsc:
+        for r in atsc["env"]:
+            train = (r.get("train") or {}).get("train_steps_per_s")
+            if r["backend"] == "libsumo" and r["num_envs"] == 1 and train:
+                floor = atsc["sumo_alone"][r["scenario"]]["control_steps_per_s"]
+                lines.append(f"| {r['scenario']} training at B = 1 within 1.3x of SUMO alone | "
+                             f"{train:.1f} steps/s vs {floor:.1f} | {floor / train:.2f}x the "
+                             f"floor's time | {'yes' if floor / train <= 1.3 else 'no'} |")
+    sc = res["scaling"]["cacc_neurcomm"]
+    for bkey, block in sc.items():
+        slope = block["loglog_slope_per_agent_step"]
+        lines.append(f"| CACC cost per agent-step flat or falling in N ({bkey}) | log-log slope "
+                     f"{slope:+.2f} | | {'yes' if slope <= 0.05 else 'no'} |")
+    grid = res.get("atsc_scaling")
+    if grid:
+        slope = grid["loglog_slope_train_us_per_agent_step"]
+        lines.append(f"| ATSC grid training cost per agent-step flat or falling | log-log "
+                     f"slope {slope:+.2f} | | {'yes' if slope <= 0.05 else 'no'} |")
+    lines += ["", "No GPU was lent to the session that ran this suite: there is no CUDA "
+              "column."]
+    return lines
+
+
+def atsc_scaling_markdown(grid: dict | None) -> list[str]:
+    if not grid:
+        return []
+    lines = ["## Scaling in the grid size (ATSC Grid, libsumo, B = 1)", "",
+             f"Episodes of {grid['episode_seconds']} simulated seconds; NeurComm training "
+             "(rollout + update, T_B = 120). Bigger grids carry more traffic as well.", "",
+             "| grid | agents | env steps/s | env us per agent-step | training steps/s | "
+             "training us per agent-step |", "|---|---|---|---|---|---|"]
+    for r in grid["rows"]:
+        lines.append(f"| {r['grid']} | {r['n_agents']} | {r['env_steps_per_s']:.1f} | "
+                     f"{r['env_us_per_agent_step']:.0f} | {r['train_steps_per_s']:.1f} | "
+                     f"{r['train_us_per_agent_step']:.0f} |")
+    lines += [f"| log-log slope | | | {grid['loglog_slope_env_us_per_agent_step']:+.2f} | | "
+              f"{grid['loglog_slope_train_us_per_agent_step']:+.2f} |", ""]
+    return lines
+
+
+def before_after_markdown(ba: dict | None) -> list[str]:
+    if not ba:
+        return []
+    lines = ["## Before / after this round of speed work (one run, alternating versions)", "",
+             f"`{ba['before']}` against `{ba['after']}`, measured {ba['date']}: each repetition "
+             "runs both versions in fresh processes, one after the other "
+             f"(median of {ba['reps']}; load average at the end {ba['load_1min_at_end']:.1f}). "
+             "CACC Catch-up, env steps/s of whole training iterations.", "",
+             "| case | before | after | after / before |", "|---|---|---|---|"]
+    for r in ba["rows"]:
+        before = f"{r['before']:,.0f}" if "before" in r else "(not available)"
+        ratio = f"{r['speedup']:.2f}x" if "speedup" in r else ""
+        lines.append(f"| {r['case']} | {before} | {r['after']:,.0f} | {ratio} |")
+    return lines + [""]
+
+
+def scaling_plot(res: dict, path: Path) -> None:
+    """``benchmarks/scaling.png``: cost per agent-step against the number of agents."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = res.get("atsc_scaling")
+    fig, axes = plt.subplots(1, 2 if grid else 1, figsize=(10 if grid else 5.5, 4),
+                             squeeze=False)
+    ax = axes[0, 0]
+    for bkey, block in res["scaling"]["cacc_neurcomm"].items():
+        n = [r["n_agents"] for r in block["rows"]]
+        ax.loglog(n, [r["us_per_agent_step"] for r in block["rows"]], "o-",
+                  label=f"{bkey} (slope {block['loglog_slope_per_agent_step']:+.2f})")
+    ax.set(xlabel="vehicles N", ylabel="training cost per agent-step (us)",
+           title="CACC, NeurComm training")
+    ax.legend()
+    if grid:
+        ax = axes[0, 1]
+        n = [r["n_agents"] for r in grid["rows"]]
+        for key, label in (("env_us_per_agent_step", "environment"),
+                           ("train_us_per_agent_step", "NeurComm training")):
+            ax.loglog(n, [r[key] for r in grid["rows"]], "o-",
+                      label=f"{label} (slope {grid['loglog_slope_' + key]:+.2f})")
+        ax.set(xlabel="intersections (3x3 .. 10x10)", ylabel="cost per agent-step (us)",
+               title="ATSC Grid, libsumo, B = 1")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def atsc_markdown(atsc: dict) -> list[str]:
@@ -141,6 +286,11 @@ def main() -> None:
            "training": bench_training.run_training_suite(args.quick),
            "scaling": bench_training.run_scaling_suite(args.quick)}
     res["atsc"] = None if args.no_atsc else run_atsc(args.quick)
+    res["atsc_scaling"] = None if args.no_atsc or args.quick else run_atsc_scaling()
+    before_after = HERE / "results" / "before_after.json"
+    res["before_after"] = (json.loads(before_after.read_text()) if before_after.is_file()
+                           else None)
+    scaling_plot(res, HERE / "scaling.png")
     name = "quick" if args.quick else "full"
     (HERE / "results" / f"suite_{name}.json").write_text(json.dumps(res, indent=2) + "\n")
     (ROOT / "BENCHMARKS.md").write_text(markdown(res))
