@@ -37,6 +37,19 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def current_rss_mb() -> float:
+    """Resident set size of this process now (``VmRSS``), MB."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+#: RSS of this process at the end of each training case (its trainer still alive), MB
+CASE_RSS: dict[str, float] = {}
+
+
 # ---------------------------------------------------------------------------- environment
 def cacc_env_rate(B: int, steps: int, n_vehicles: int = 8) -> float:
     """Platoon-steps per second with random actions (actions drawn before timing)."""
@@ -69,6 +82,8 @@ def training_rates(scenario: str, algo: str, B: int, updates: int, reps: int = 1
         for _ in range(updates):
             tr.iteration()
         rates.append((tr.env_steps - start) / (time.perf_counter() - t0))
+    CASE_RSS[case_key(scenario, algo, B, bool(extra.get("compile")),
+                      int(extra.get("torch_threads", 1)))] = current_rss_mb()
     tr.close()
     return rates
 
@@ -203,6 +218,7 @@ def run_training_suite(quick: bool) -> dict[str, Any]:
                                                                       B, 4)
                       for B in (1, 16)}
     res["peak_rss_mb"] = peak_rss_mb()
+    res["case_rss_mb"] = {k: CASE_RSS[k] for k in res["training"] if k in CASE_RSS}
     return res
 
 

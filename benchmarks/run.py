@@ -97,16 +97,22 @@ def markdown(res: dict) -> str:
         "batch, so it can beat this floor. `compiled`: `compile: true` (torch.compile, "
         "inductor); its one-off compilation (about 1-2 minutes, then cached on disk) is "
         "excluded.", "",
-        "| scenario / algorithm / B | training | floor | training / floor |",
-        "|---|---|---|---|",
+        "`x reference`: against the reference's IA2C rate (79) for IA2C and its variants, its "
+        "NeurComm rate (44) for every communicating method (the reference was timed on these "
+        "two only). `RSS`: resident memory of the benchmark process at the end of the case, its trainer "
+        "alive (the process's earlier cases included, so an upper bound per case).", "",
+        "| scenario / algorithm / B | training | x reference | floor | training / floor | "
+        "RSS (MB) |", "|---|---|---|---|---|---|",
     ]
     for key, v in tr["training"].items():
         floor = tr["floor"].get(key)
-        if floor is None:
-            lines.append(f"| {key} | {fmt(v)} | not measured | |")
-            continue
-        lines.append(f"| {key} | {fmt(v)} | {fmt(floor)} | "
-                     f"{v['median'] / floor['median']:.2f} |")
+        ref = 79.0 if "/ia2c" in key else 44.0  # IA2C and its variants; the rest vs NeurComm
+        rss = tr.get("case_rss_mb", {}).get(key)
+        rss_cell = f"{rss:,.0f}" if rss is not None else ""
+        floor_cells = ("not measured | " if floor is None else
+                       f"{fmt(floor)} | {v['median'] / floor['median']:.2f}")
+        lines.append(f"| {key} | {fmt(v)} | {v['median'] / ref:.0f}x | {floor_cells} | "
+                     f"{rss_cell} |")
     lines += ["", "## Where the time goes (share of wall time per training iteration)", "",
               "| run | env | act (rollout forward) | update forward | backward | optimiser | "
               "other | steps/s |", "|---|---|---|---|---|---|---|---|"]
