@@ -130,3 +130,23 @@ def test_a_run_written_before_a_new_config_key_still_resumes(tmp_path):
     run.write_config(old)
     train(cfg.model_copy(update={"total_steps": 240}), tmp_path / "r", progress=False)
     assert RunDir(tmp_path / "r").load_latest_valid().state["counters"]["env_steps"] >= 240
+
+
+def test_play_samples_when_asked_and_takes_the_arg_max_by_default():
+    from netmarl.algos import build_policy
+    from netmarl.envs import make
+    from netmarl.evaluate import play
+
+    env = make("cacc_catchup")
+    policy = build_policy("ia2c", env.spec, env.graph, seed=3).eval()
+    env.close()
+    seeds = [2000, 2010]
+
+    def rewards(**kw):
+        results, _, _ = play(policy, "cacc_catchup", {}, seeds, None, False, **kw)
+        return [r.mean_reward for r in results]
+
+    assert rewards() == rewards(greedy=True)  # CACC default: arg-max (algo_spec 4.2)
+    sampled = rewards(greedy=False, generator=torch.Generator().manual_seed(0))
+    assert sampled == rewards(greedy=False, generator=torch.Generator().manual_seed(0))
+    assert sampled != rewards()

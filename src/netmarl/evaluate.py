@@ -105,9 +105,10 @@ def traffic_summary(traffic: list[dict[str, Any]], trips: list[dict[str, Any]]
     return out
 
 
-def _load(run_dir: Path, checkpoint: str | None
-          ) -> tuple[Any, Any, int, dict[str, Any], Path]:
-    """Run folder, config, trained steps, checkpoint state and the checkpoint's path."""
+def load_run(run_dir: Path, checkpoint: str | None = None
+             ) -> tuple[Any, Any, int, dict[str, Any], Path]:
+    """Run folder, config, trained steps, checkpoint state and the checkpoint's path (the
+    newest checkpoint that loads unless ``checkpoint`` names one)."""
     from netmarl.runs import CheckpointError, RunDir
     from netmarl.train import TrainConfig
 
@@ -145,7 +146,7 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     """
     from netmarl.train import load_policy_state
 
-    run, cfg, trained_steps, state, source = _load(Path(run_dir), checkpoint)
+    run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
     is_cacc = cfg.scenario.startswith("cacc")
 
     def frozen_policy(env: Any) -> Any:
@@ -165,11 +166,17 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
 
 
 def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],
-         num_envs: int | None, record: bool, generator: torch.Generator | None = None
+         num_envs: int | None, record: bool, generator: torch.Generator | None = None,
+         greedy: bool | None = None
          ) -> tuple[list[EpisodeResult], list[dict[str, Any]], list[dict[str, Any]]]:
     """Episodes of ``actor`` (a policy, a controller or a factory ``env -> controller``) on
-    ``seeds``, chunked over ``num_envs`` copies; returns results and ATSC traffic / trip rows."""
+    ``seeds``, chunked over ``num_envs`` copies; returns results and ATSC traffic / trip rows.
+
+    ``greedy``: arg-max actions (True) or sampled (False); default the reference's choice,
+    arg-max for CACC and sampled for ATSC (algo_spec 4.2).
+    """
     is_cacc = scenario.startswith("cacc")
+    greedy = is_cacc if greedy is None else greedy
     B = num_envs or (min(len(seeds), 64) if is_cacc else 1)
     opts = dict(env_overrides)
     if not is_cacc and record:
@@ -183,7 +190,7 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
             chunk = list(seeds[i:i + B])
             n_real = len(chunk)
             chunk += [chunk[-1]] * (B - n_real)  # pad the last chunk, drop the extras
-            res = run_episodes(actor, env, chunk, greedy=is_cacc, generator=generator,
+            res = run_episodes(actor, env, chunk, greedy=greedy, generator=generator,
                                record=_cacc_frame if (is_cacc and record) else None)
             results += res[:n_real]
             if not is_cacc and record:
