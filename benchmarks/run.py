@@ -80,6 +80,7 @@ def markdown(res: dict) -> str:
         f"{'quick' if res['quick'] else 'full'} mode. Figures are medians of "
         "repetitions (min-max in brackets). Regenerate with `make bench` (or `make bench-quick`)"
         "; raw numbers are in `benchmarks/results/`.", "",
+        *([f"Conditions: {res['note']}", ""] if res.get("note") else []),
         "## Reference column", "",
         "Measured with the reference code base (deeprl_network) on this kind of machine, as "
         "given in the issue that asked for this suite; not re-run here.", "",
@@ -285,10 +286,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="netmarl benchmark suite")
     parser.add_argument("--quick", action="store_true", help="a few minutes instead of ~30")
     parser.add_argument("--no-atsc", action="store_true", help="skip the SUMO benchmarks")
+    parser.add_argument("--note", help="conditions of this run, written under the header "
+                        "(for example other work on the machine)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     (HERE / "results").mkdir(exist_ok=True)
-    res = {"machine": machine(), "quick": args.quick,
+    res = {"machine": machine(), "quick": args.quick, "note": args.note,
            "training": bench_training.run_training_suite(args.quick),
            "scaling": bench_training.run_scaling_suite(args.quick)}
     res["atsc"] = None if args.no_atsc else run_atsc(args.quick)
