@@ -208,6 +208,9 @@ class A2CLearner:
 
     def enable_compile(self) -> None:
         """Compile the recomputed forward pass and its backward with ``torch.compile``."""
+        from netmarl.algos.policy import _allow_recompiles
+
+        _allow_recompiles()
         self._recompute_terms = torch.compile(self._loss_tensors, dynamic=False)
 
     def recompute(self, batch: Batch) -> Evaluated:

@@ -69,6 +69,20 @@ def _entropy(probs: torch.Tensor, logp: torch.Tensor) -> torch.Tensor:
     return -(probs * torch.where(probs > 0, logp, torch.zeros_like(logp))).sum(-1)
 
 
+def _allow_recompiles(limit: int = 64) -> None:
+    """Raise dynamo's per-function recompile limit (8 by default).
+
+    Compiled graphs are cached per Python function, and each policy (its sizes, B, grad mode)
+    adds entries: a process that trains several runs in turn (a sweep worker, the benchmarks)
+    would otherwise fall back to eager, with only a warning, after the eighth.
+    """
+    import torch._dynamo
+
+    cfg = torch._dynamo.config
+    cfg.recompile_limit = max(cfg.recompile_limit, limit)
+    cfg.accumulated_recompile_limit = max(cfg.accumulated_recompile_limit, 4 * limit)
+
+
 def to_agent_first(x: torch.Tensor) -> torch.Tensor:
     """``[T, B, N, F] -> [N, T*B, F]``."""
     t, b, n, f = x.shape
@@ -105,6 +119,7 @@ class NetworkedPolicy(nn.Module):
 
         Same results as eager up to float rounding; the first steps pay the compilation.
         """
+        _allow_recompiles()
         self._compiled_step = torch.compile(self._decide_tensors, dynamic=False)
 
     # ------------------------------------------------------------------ recurrent trunk
@@ -194,8 +209,10 @@ class NetworkedPolicy(nn.Module):
         fn = self._compiled_step or self._decide_tensors
         actions, probs, chosen, value, entropy, h, c, aux = fn(obs, fingerprints, first,
                                                                state[0], state[1], u)
-        step = ActStep(actions.T.contiguous(), probs.transpose(0, 1), chosen.detach().T,
-                       value.detach().T, (h, c))  # state keeps its graph (BPTT)
+        # probs contiguous: they are the next step's fingerprints, and a compiled step
+        # specialises on input strides (a view here would double its compilations)
+        step = ActStep(actions.T.contiguous(), probs.transpose(0, 1).contiguous(),
+                       chosen.detach().T, value.detach().T, (h, c))  # state keeps its graph
         return step, Evaluated(chosen, entropy, value, aux)
 
     def _decide_tensors(self, obs: torch.Tensor, fingerprints: torch.Tensor,
