@@ -286,9 +286,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="netmarl benchmark suite")
     parser.add_argument("--quick", action="store_true", help="a few minutes instead of ~30")
     parser.add_argument("--no-atsc", action="store_true", help="skip the SUMO benchmarks")
+    parser.add_argument("--render", metavar="JSON", help="only rewrite BENCHMARKS.md and "
+                        "scaling.png from a saved suite result (with the current "
+                        "before_after.json)")
     parser.add_argument("--note", help="conditions of this run, written under the header "
                         "(for example other work on the machine)")
     args = parser.parse_args()
+    before_after = HERE / "results" / "before_after.json"
+    if args.render:
+        res = json.loads(Path(args.render).read_text())
+        res["before_after"] = (json.loads(before_after.read_text()) if before_after.is_file()
+                               else None)
+        scaling_plot(res, HERE / "scaling.png")
+        (ROOT / "BENCHMARKS.md").write_text(markdown(res))
+        print(f"rewrote BENCHMARKS.md from {args.render}")
+        return
     torch.set_num_threads(1)
     (HERE / "results").mkdir(exist_ok=True)
     res = {"machine": machine(), "quick": args.quick, "note": args.note,
@@ -296,7 +308,6 @@ def main() -> None:
            "scaling": bench_training.run_scaling_suite(args.quick)}
     res["atsc"] = None if args.no_atsc else run_atsc(args.quick)
     res["atsc_scaling"] = None if args.no_atsc or args.quick else run_atsc_scaling()
-    before_after = HERE / "results" / "before_after.json"
     res["before_after"] = (json.loads(before_after.read_text()) if before_after.is_file()
                            else None)
     scaling_plot(res, HERE / "scaling.png")
