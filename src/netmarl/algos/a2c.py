@@ -17,6 +17,7 @@ from pydantic import ConfigDict, Field
 
 from netmarl.algos.policy import Evaluated, NetworkedPolicy, State
 from netmarl.config import StrictModel
+from netmarl.nn import allow_recompiles
 
 __all__ = ["A2CConfig", "Batch", "RolloutBuffer", "spatial_weights", "training_rewards",
            "nstep_returns", "A2CLearner", "NumericalError"]
@@ -208,9 +209,7 @@ class A2CLearner:
 
     def enable_compile(self) -> None:
         """Compile the recomputed forward pass and its backward with ``torch.compile``."""
-        from netmarl.algos.policy import _allow_recompiles
-
-        _allow_recompiles()
+        allow_recompiles()
         self._recompute_terms = torch.compile(self._loss_tensors, dynamic=False)
 
     def recompute(self, batch: Batch) -> Evaluated:

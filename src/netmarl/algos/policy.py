@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from netmarl.algos.base import CommProtocol, ProtocolContext
-from netmarl.nn import StackedLinear, StackedLSTMCell, masked_log_softmax
+from netmarl.nn import StackedLinear, StackedLSTMCell, allow_recompiles, masked_log_softmax
 
 __all__ = ["NetworkedPolicy", "Unrolled", "ActStep", "Evaluated"]
 
@@ -69,20 +69,6 @@ def _entropy(probs: torch.Tensor, logp: torch.Tensor) -> torch.Tensor:
     return -(probs * torch.where(probs > 0, logp, torch.zeros_like(logp))).sum(-1)
 
 
-def _allow_recompiles(limit: int = 64) -> None:
-    """Raise dynamo's per-function recompile limit (8 by default).
-
-    Compiled graphs are cached per Python function, and each policy (its sizes, B, grad mode)
-    adds entries: a process that trains several runs in turn (a sweep worker, the benchmarks)
-    would otherwise fall back to eager, with only a warning, after the eighth.
-    """
-    import torch._dynamo
-
-    cfg = torch._dynamo.config
-    cfg.recompile_limit = max(cfg.recompile_limit, limit)
-    cfg.accumulated_recompile_limit = max(cfg.accumulated_recompile_limit, 4 * limit)
-
-
 def to_agent_first(x: torch.Tensor) -> torch.Tensor:
     """``[T, B, N, F] -> [N, T*B, F]``."""
     t, b, n, f = x.shape
@@ -119,7 +105,7 @@ class NetworkedPolicy(nn.Module):
 
         Same results as eager up to float rounding; the first steps pay the compilation.
         """
-        _allow_recompiles()
+        allow_recompiles()
         self._compiled_step = torch.compile(self._decide_tensors, dynamic=False)
 
     # ------------------------------------------------------------------ recurrent trunk

@@ -9,6 +9,8 @@ weights are initialised exactly as a per-agent ``nn.Linear`` of the real size wo
 (orthogonal, gain 1, zero bias; algo_spec 1.10), are zero elsewhere, and their gradients are
 masked so the padded weights stay zero: whatever sits in a padded input slot, padding changes no
 result.
+
+``allow_recompiles`` serves the optional ``torch.compile`` path of the policy and the learner.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["StackedLinear", "StackedLSTMCell", "masked_log_softmax", "orthogonal_stack"]
+__all__ = ["StackedLinear", "StackedLSTMCell", "allow_recompiles", "masked_log_softmax",
+           "orthogonal_stack"]
 
 
 def orthogonal_stack(n: int, fan_in: int, fan_out: int, in_mask: torch.Tensor | None = None,
@@ -198,3 +201,17 @@ def masked_log_softmax(logits: torch.Tensor, action_mask: torch.Tensor) -> torch
     ``logits [..., A_max]``, ``action_mask`` broadcastable bool ``[..., A_max]``.
     """
     return torch.log_softmax(logits.masked_fill(~action_mask, -math.inf), dim=-1)
+
+
+def allow_recompiles(limit: int = 64) -> None:
+    """Raise dynamo's per-function recompile limit (8 by default).
+
+    Compiled graphs are cached per Python function, and each policy (its sizes, B, grad mode)
+    adds entries: a process that trains several runs in turn (a sweep worker, the benchmarks)
+    would otherwise fall back to eager, with only a warning, after the eighth.
+    """
+    import torch._dynamo
+
+    cfg = torch._dynamo.config
+    cfg.recompile_limit = max(cfg.recompile_limit, limit)
+    cfg.accumulated_recompile_limit = max(cfg.accumulated_recompile_limit, 4 * limit)
