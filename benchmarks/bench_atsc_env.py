@@ -15,7 +15,9 @@ For each scenario it measures, in the same run:
   rest is the environment's own overhead).
 
 With ``--train`` it also times NeurComm training (rollout + update, the paper's T_B = 120) on the
-same settings, as control steps per second. ``--grid-scaling`` instead measures the cost per
+same settings, as control steps per second over the second episode (the first warms up), and for
+the in-process libsumo B = 1 case also with ``compile``; there it reports the share of SUMO's
+own stepping in the training time. ``--grid-scaling`` instead measures the cost per
 agent-step of the environment and of NeurComm training on 3x3, 5x5, 7x7 and 10x10 grids.
 
 Usage::
@@ -76,50 +78,83 @@ def sumo_alone(scenario: str, seconds: int, detector_file: bool = False) -> dict
     return {"wall_s": wall, "control_steps_per_s": steps / wall, "detector_bytes": size}
 
 
+class SumoStepTimer:
+    """Accumulates the wall time spent inside SUMO's ``simulation.step`` of an in-process
+    (libsumo, B = 1) environment; a no-op for worker or TraCI copies."""
+
+    def __init__(self, env):
+        copies = getattr(env._copies, "copies", None)
+        self.seconds, self._sim, self._real = 0.0, None, None
+        if copies and copies[0].handle.backend == "libsumo" and copies[0].handle.api:
+            self._sim = copies[0].handle.api.simulation
+            self._real = self._sim.step
+
+            def timed_step(*args):
+                t = time.perf_counter()
+                try:
+                    return self._real(*args)
+                finally:
+                    self.seconds += time.perf_counter() - t
+
+            self._sim.step = timed_step
+
+    @property
+    def active(self) -> bool:
+        return self._sim is not None
+
+    def restore(self) -> None:
+        if self._sim is not None:
+            self._sim.step = self._real
+
+
 def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
     """Random actions over one episode; steps/s of the batched step loop (reset excluded)."""
     env = make(scenario, num_envs=num_envs, backend=backend, episode_seconds=seconds,
                autoreset=False)
-    in_sim = [0.0]
     try:
         sizes = np.asarray(env.spec.action_sizes)
         rng = np.random.default_rng(0)
         env.reset(seed=10000)
-        copies = getattr(env._copies, "copies", None)
-        if copies and backend == "libsumo":  # in-process: time SUMO's own stepping
-            sim = copies[0].handle.api.simulation
-            real_step = sim.step
-
-            def timed_step(*args):
-                t = time.perf_counter()
-                out = real_step(*args)
-                in_sim[0] += time.perf_counter() - t
-                return out
-
-            sim.step = timed_step
+        timer = SumoStepTimer(env)
         t0 = time.perf_counter()
         for _ in range(env.spec.episode_steps):
             env.step(rng.integers(0, sizes, (num_envs, env.spec.n_agents)))
         wall = time.perf_counter() - t0
-        if copies and backend == "libsumo":
-            sim.step = real_step
+        timer.restore()
     finally:
         env.close()
     sps = env.spec.episode_steps / wall
     return {"wall_s": wall, "steps_per_s": sps, "copy_steps_per_s": sps * num_envs,
-            "sim_share": in_sim[0] / wall if in_sim[0] else None}
+            "sim_share": timer.seconds / wall if timer.active else None}
 
 
-def train_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
-    """NeurComm training steps/s (env steps per wall second over whole iterations)."""
+def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
+              compiled: bool = False) -> dict:
+    """NeurComm training steps/s (env steps per wall second over whole iterations).
+
+    The first episode is a warm-up (with ``compiled``, torch.compile builds its graphs there);
+    the second episode is timed, so eager and compiled runs are measured on the same stretch.
+    For the in-process libsumo run it also reports ``sim_share``, the fraction of the timed
+    wall time spent inside SUMO's ``simulation.step`` on the traffic the training itself
+    makes: ``1 / sim_share`` is training's cost over SUMO alone *on the same traffic*, which
+    separates netmarl's own work (environment, networks, update) from how congested the policy
+    makes the network (the static-program floor congests it less).
+    """
     from netmarl.train import Trainer, resolve_config
 
     cfg = resolve_config(scenario, "neurcomm", {"num_envs": num_envs, "env.backend": backend,
-                                                "env.episode_seconds": seconds})
+                                                "env.episode_seconds": seconds,
+                                                "compile": compiled})
     trainer = Trainer(cfg)
+    timer = SumoStepTimer(trainer.env)
     try:
         steps = cfg.a2c.batch_size * num_envs
-        iters = max(1, (seconds // 5) // cfg.a2c.batch_size)
+        iters = max(1, (seconds // 5) // cfg.a2c.batch_size)  # one episode
+        t0 = time.perf_counter()
+        for _ in range(iters):
+            trainer.iteration()
+        warmup = time.perf_counter() - t0
+        timer.seconds = 0.0
         t0 = time.perf_counter()
         for _ in range(iters):
             trainer.iteration()
@@ -127,8 +162,10 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
     except Exception as err:  # report, do not hide, a failing algorithm
         return {"error": f"{type(err).__name__}: {err}"}
     finally:
+        timer.restore()
         trainer.close()
-    return {"wall_s": wall, "train_steps_per_s": iters * steps / wall}
+    return {"wall_s": wall, "warmup_s": warmup, "train_steps_per_s": iters * steps / wall,
+            "sim_share": timer.seconds / wall if timer.active else None}
 
 
 def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
@@ -208,6 +245,9 @@ def main() -> None:
                          vs_floor=floors[scenario]["control_steps_per_s"] / r["steps_per_s"])
                 if args.train:
                     r["train"] = train_run(scenario, seconds, num_envs, backend)
+                    if backend == "libsumo" and num_envs == 1:
+                        r["train_compiled"] = train_run(scenario, seconds, num_envs, backend,
+                                                        compiled=True)
                 rows.append(r)
     print(f"episode {seconds} s, SUMO {sumo_version()}, {os.cpu_count()} CPUs")
     for name, f in floors.items():
@@ -221,6 +261,12 @@ def main() -> None:
         train = r.get("train", {})
         tr = (f" train {train['train_steps_per_s']:6.1f} steps/s" if "train_steps_per_s" in train
               else f" train failed: {train['error'][:60]}" if train else "")
+        if train.get("sim_share"):
+            tr += f" (SUMO {train['sim_share']:.2f} of it)"
+        comp = r.get("train_compiled", {})
+        if "train_steps_per_s" in comp:
+            tr += (f"; compiled {comp['train_steps_per_s']:6.1f} steps/s (SUMO "
+                   f"{comp['sim_share']:.2f} of it)")
         print(f"{r['scenario']:12s} {r['backend']:8s} {r['num_envs']:2d} {r['steps_per_s']:8.1f} "
               f"{r['copy_steps_per_s']:13.1f} {r['vs_floor']:9.2f} {share}{tr}")
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

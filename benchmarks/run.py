@@ -143,6 +143,9 @@ def markdown(res: dict) -> str:
     lines += before_after_markdown(res.get("before_after"))
     if res.get("atsc"):
         lines += atsc_markdown(res["atsc"])
+    analysis = HERE / "analysis.md"  # hand-written reading of the run, if any
+    if analysis.exists():
+        lines += [analysis.read_text().strip(), ""]
     return "\n".join(lines) + "\n"
 
 
@@ -183,6 +186,19 @@ def targets_markdown(res: dict) -> list[str]:
                 lines.append(f"| {r['scenario']} training at B = 1 within 1.3x of SUMO alone | "
                              f"{train:.1f} steps/s vs {floor:.1f} | {floor / train:.2f}x the "
                              f"floor's time | {'yes' if floor / train <= 1.3 else 'no'} |")
+                comp = (r.get("train_compiled") or {}).get("train_steps_per_s")
+                if comp:
+                    lines.append(f"| {r['scenario']} training at B = 1 (compiled) within 1.3x "
+                                 f"of SUMO alone | {comp:.1f} steps/s vs {floor:.1f} | "
+                                 f"{floor / comp:.2f}x the floor's time | "
+                                 f"{'yes' if floor / comp <= 1.3 else 'no'} |")
+                for label, run in (("", r["train"]), (" (compiled)", r.get("train_compiled"))):
+                    share = (run or {}).get("sim_share")
+                    if share:  # the same comparison on the traffic the training itself makes
+                        lines.append(f"| {r['scenario']} training{label} over SUMO on the same "
+                                     f"traffic (diagnostic) | SUMO {share:.0%} of training "
+                                     f"time | {1 / share:.2f}x SUMO's time | "
+                                     f"{'yes' if share >= 1 / 1.3 else 'no'} |")
     sc = res["scaling"]["cacc_neurcomm"]
     for bkey, block in sc.items():
         slope = block["loglog_slope_per_agent_step"]
@@ -268,14 +284,29 @@ def atsc_markdown(atsc: dict) -> list[str]:
     lines = ["## ATSC (SUMO)", "",
              f"Episodes of {atsc['episode_seconds']} simulated seconds, SUMO "
              f"{atsc['sumo_version']}. `vs floor`: env steps/s over SUMO alone under its static "
-             "programs on the same demand.", "",
-             "| scenario | backend | B | env steps/s | copy-steps/s | vs floor | "
-             "NeurComm training steps/s |", "|---|---|---|---|---|---|---|"]
+             "programs on the same demand. `SUMO share`: fraction of the wall time spent "
+             "inside SUMO's `simulation.step` (in-process libsumo runs only), for the "
+             "environment with random actions and for NeurComm training on its own traffic.",
+             "",
+             "| scenario | backend | B | env steps/s | copy-steps/s | vs floor | SUMO share "
+             "(env) | NeurComm training steps/s | SUMO share (training) | compiled training "
+             "steps/s | SUMO share (compiled) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def share(x: float | None) -> str:
+        return f"{x:.2f}" if x else "-"
+
+    def rate(run: dict | None) -> str:
+        return f"{run['train_steps_per_s']:.0f}" if run and "train_steps_per_s" in run else "-"
+
     for r in atsc["env"]:
         train = r.get("train") or {}
         lines.append(f"| {r['scenario']} | {r['backend']} | {r['num_envs']} | "
                      f"{r['steps_per_s']:.0f} | {r['copy_steps_per_s']:.0f} | "
-                     f"{r['vs_floor']:.2f} | {train.get('train_steps_per_s', float('nan')):.0f} |")
+                     f"{r['vs_floor']:.2f} | {share(r.get('sim_share'))} | "
+                     f"{train.get('train_steps_per_s', float('nan')):.0f} | "
+                     f"{share(train.get('sim_share'))} | {rate(r.get('train_compiled'))} | "
+                     f"{share((r.get('train_compiled') or {}).get('sim_share'))} |")
     lines += ["", "| SUMO alone | control steps/s | detector output |", "|---|---|---|"]
     for k, v in atsc["sumo_alone"].items():
         lines.append(f"| {k} | {v['control_steps_per_s']:.0f} | {v['detector_bytes']:,} B |")
