@@ -220,6 +220,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="900 s episodes instead of 3600 s")
     parser.add_argument("--train", action="store_true", help="also time NeurComm training")
+    parser.add_argument("--no-compiled", action="store_true",
+                        help="with --train: skip the compiled training case (its first "
+                        "compilation takes minutes)")
     parser.add_argument("--grid-scaling", action="store_true",
                         help="only the grid-size scaling (3x3, 5x5, 7x7, 10x10; 600 s episodes)"
                         " to benchmarks/results/atsc_scaling.json")
@@ -245,7 +248,7 @@ def main() -> None:
                          vs_floor=floors[scenario]["control_steps_per_s"] / r["steps_per_s"])
                 if args.train:
                     r["train"] = train_run(scenario, seconds, num_envs, backend)
-                    if backend == "libsumo" and num_envs == 1:
+                    if backend == "libsumo" and num_envs == 1 and not args.no_compiled:
                         r["train_compiled"] = train_run(scenario, seconds, num_envs, backend,
                                                         compiled=True)
                 rows.append(r)

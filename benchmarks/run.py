@@ -47,7 +47,7 @@ def machine() -> dict[str, str]:
 def run_atsc(quick: bool) -> dict | None:
     args = [sys.executable, str(HERE / "bench_atsc_env.py"), "--train"]
     if quick:
-        args.append("--short")
+        args += ["--short", "--no-compiled"]
     try:
         subprocess.run(args, check=True, cwd=ROOT, timeout=3600)
     except (subprocess.SubprocessError, OSError) as err:
