@@ -44,26 +44,25 @@ def machine() -> dict[str, str]:
             "netmarl": netmarl.__version__, "torch_threads": str(torch.get_num_threads())}
 
 
-def run_atsc(quick: bool) -> dict | None:
-    args = [sys.executable, str(HERE / "bench_atsc_env.py"), "--train"]
-    if quick:
-        args += ["--short", "--no-compiled"]
+def run_atsc_script(flags: list[str], result: str, what: str) -> dict | None:
+    """Run ``bench_atsc_env.py`` with ``flags`` in a subprocess; its JSON ``result``, or None."""
     try:
-        subprocess.run(args, check=True, cwd=ROOT, timeout=3600)
+        subprocess.run([sys.executable, str(HERE / "bench_atsc_env.py"), *flags], check=True,
+                       cwd=ROOT, timeout=3600)
     except (subprocess.SubprocessError, OSError) as err:
-        print(f"ATSC benchmark failed: {err}")
+        print(f"{what} failed: {err}")
         return None
-    return json.loads((HERE / "results" / "atsc_env.json").read_text())
+    return json.loads((HERE / "results" / result).read_text())
+
+
+def run_atsc(quick: bool) -> dict | None:
+    flags = ["--train"] + (["--short", "--no-compiled"] if quick else [])
+    return run_atsc_script(flags, "atsc_env.json", "ATSC benchmark")
 
 
 def run_atsc_scaling() -> dict | None:
-    args = [sys.executable, str(HERE / "bench_atsc_env.py"), "--grid-scaling"]
-    try:
-        subprocess.run(args, check=True, cwd=ROOT, timeout=3600)
-    except (subprocess.SubprocessError, OSError) as err:
-        print(f"ATSC grid-scaling benchmark failed: {err}")
-        return None
-    return json.loads((HERE / "results" / "atsc_scaling.json").read_text())
+    return run_atsc_script(["--grid-scaling"], "atsc_scaling.json",
+                           "ATSC grid-scaling benchmark")
 
 
 def fmt(s: dict) -> str:
@@ -214,14 +213,21 @@ def targets_markdown(res: dict) -> list[str]:
     return lines
 
 
+def table_section(title: str, intro: str, columns: list[str]) -> list[str]:
+    """A ``## title`` section: its intro paragraph, then a markdown table header."""
+    return [f"## {title}", "", intro, "", "| " + " | ".join(columns) + " |",
+            "|" + "---|" * len(columns)]
+
+
 def atsc_scaling_markdown(grid: dict | None) -> list[str]:
     if not grid:
         return []
-    lines = ["## Scaling in the grid size (ATSC Grid, libsumo, B = 1)", "",
-             f"Episodes of {grid['episode_seconds']} simulated seconds; NeurComm training "
-             "(rollout + update, T_B = 120). Bigger grids carry more traffic as well.", "",
-             "| grid | agents | env steps/s | env us per agent-step | training steps/s | "
-             "training us per agent-step |", "|---|---|---|---|---|---|"]
+    lines = table_section(
+        "Scaling in the grid size (ATSC Grid, libsumo, B = 1)",
+        f"Episodes of {grid['episode_seconds']} simulated seconds; NeurComm training "
+        "(rollout + update, T_B = 120). Bigger grids carry more traffic as well.",
+        ["grid", "agents", "env steps/s", "env us per agent-step", "training steps/s",
+         "training us per agent-step"])
     for r in grid["rows"]:
         lines.append(f"| {r['grid']} | {r['n_agents']} | {r['env_steps_per_s']:.1f} | "
                      f"{r['env_us_per_agent_step']:.0f} | {r['train_steps_per_s']:.1f} | "
@@ -234,12 +240,13 @@ def atsc_scaling_markdown(grid: dict | None) -> list[str]:
 def before_after_markdown(ba: dict | None) -> list[str]:
     if not ba:
         return []
-    lines = ["## Before / after this round of speed work (one run, alternating versions)", "",
-             f"`{ba['before']}` against `{ba['after']}`, measured {ba['date']}: each repetition "
-             "runs both versions in fresh processes, one after the other "
-             f"(median of {ba['reps']}; load average at the end {ba['load_1min_at_end']:.1f}). "
-             "CACC Catch-up, env steps/s of whole training iterations.", "",
-             "| case | before | after | after / before |", "|---|---|---|---|"]
+    lines = table_section(
+        "Before / after this round of speed work (one run, alternating versions)",
+        f"`{ba['before']}` against `{ba['after']}`, measured {ba['date']}: each repetition "
+        "runs both versions in fresh processes, one after the other "
+        f"(median of {ba['reps']}; load average at the end {ba['load_1min_at_end']:.1f}). "
+        "CACC Catch-up, env steps/s of whole training iterations.",
+        ["case", "before", "after", "after / before"])
     for r in ba["rows"]:
         before = f"{r['before']:,.0f}" if "before" in r else "(not available)"
         ratio = f"{r['speedup']:.2f}x" if "speedup" in r else ""
@@ -281,17 +288,16 @@ def scaling_plot(res: dict, path: Path) -> None:
 
 
 def atsc_markdown(atsc: dict) -> list[str]:
-    lines = ["## ATSC (SUMO)", "",
-             f"Episodes of {atsc['episode_seconds']} simulated seconds, SUMO "
-             f"{atsc['sumo_version']}. `vs floor`: env steps/s over SUMO alone under its static "
-             "programs on the same demand. `SUMO share`: fraction of the wall time spent "
-             "inside SUMO's `simulation.step` (in-process libsumo runs only), for the "
-             "environment with random actions and for NeurComm training on its own traffic.",
-             "",
-             "| scenario | backend | B | env steps/s | copy-steps/s | vs floor | SUMO share "
-             "(env) | NeurComm training steps/s | SUMO share (training) | compiled training "
-             "steps/s | SUMO share (compiled) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = table_section(
+        "ATSC (SUMO)",
+        f"Episodes of {atsc['episode_seconds']} simulated seconds, SUMO "
+        f"{atsc['sumo_version']}. `vs floor`: env steps/s over SUMO alone under its static "
+        "programs on the same demand. `SUMO share`: fraction of the wall time spent "
+        "inside SUMO's `simulation.step` (in-process libsumo runs only), for the "
+        "environment with random actions and for NeurComm training on its own traffic.",
+        ["scenario", "backend", "B", "env steps/s", "copy-steps/s", "vs floor",
+         "SUMO share (env)", "NeurComm training steps/s", "SUMO share (training)",
+         "compiled training steps/s", "SUMO share (compiled)"])
 
     def share(x: float | None) -> str:
         return f"{x:.2f}" if x else "-"
