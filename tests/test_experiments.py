@@ -77,6 +77,25 @@ def test_expansion_from_a_sweep_file_and_flags_agree(tmp_path):
     assert expand(load_spec(str(path))) == expand(tiny_spec(tmp_path))
 
 
+COMMITTED_SWEEPS = sorted((Path(__file__).parents[1] / "results" / "sweeps").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", COMMITTED_SWEEPS, ids=lambda p: p.name)
+def test_committed_sweep_files_load_and_expand(path):
+    """The sweep files the results README tells users to run stay valid as the schema moves."""
+    spec = load_spec(str(path))
+    points = expand(spec)
+    grid_size = math.prod(len(v) for v in spec.grid.values()) if spec.grid else 1
+    gridded = spec.grid_algos or spec.algos
+    per_scenario_seed = sum(grid_size if a in gridded else 1 for a in spec.algos)
+    assert len(points) == len(spec.scenarios) * len(spec.seeds) * per_scenario_seed
+    assert len({p.run_dir for p in points}) == len(points)  # one folder per point
+
+
+def test_there_are_committed_sweep_files():
+    assert len(COMMITTED_SWEEPS) >= 4
+
+
 @pytest.mark.parametrize("text, message", [
     ("scenarios: [cacc_catchup]\nalgos: [imagcomm]\ngrid: {}\n", "grid is empty"),
     ("scenarios: [cacc_catchup]\nalgos: [imagcomm]\ngrid: {protocol.imag_weight: []}\n",
