@@ -65,7 +65,10 @@ def main() -> None:
     parser.add_argument("--before", required=True, help="git revision of the older version")
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--out", default=str(HERE / "results" / "before_after.json"))
+    parser.add_argument("--no-compiled", action="store_true",
+                        help="skip the compiled cases (minutes of compilation each)")
     args = parser.parse_args()
+    cases = [c for c in CASES if not (args.no_compiled and c[3].get("compile"))]
     rev = subprocess.run(["git", "rev-parse", "--short", args.before], cwd=ROOT, check=True,
                          capture_output=True, text=True).stdout.strip()
     after = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, check=True,
@@ -77,7 +80,7 @@ def main() -> None:
         try:
             sources = {"before": tree / "src", "after": ROOT / "src"}
             rows = []
-            for label, scenario, algo, over, versions in CASES:
+            for label, scenario, algo, over, versions in cases:
                 iters = {1: 30, 16: 6}.get(over["num_envs"], 3)
                 rates: dict[str, list[float]] = {v: [] for v in versions}
                 for rep in range(args.reps):  # alternate the order: no version always first

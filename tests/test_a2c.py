@@ -173,3 +173,40 @@ def test_masked_actions_give_finite_gradients():
     (logp.sum() + entropy.sum() + value.sum()).backward()
     for name, p in policy.named_parameters():
         assert torch.isfinite(p.grad).all(), name
+
+
+def _graph_has(tensor: torch.Tensor, node_name: str) -> bool:
+    """Whether the autograd graph behind ``tensor`` holds a node of that class name."""
+    seen, todo = set(), [tensor.grad_fn]
+    while todo:
+        fn = todo.pop()
+        if fn is None or fn in seen:
+            continue
+        seen.add(fn)
+        if type(fn).__name__ == node_name:
+            return True
+        todo.extend(next_fn for next_fn, _ in fn.next_functions)
+    return False
+
+
+@pytest.mark.parametrize("algo", ["ia2c", "ia2c_cu", "neurcomm", "commnet", "dial", "imagcomm",
+                                  "neurcomm_2hop"])
+def test_deferred_weight_grads_equal_plain_autograd(algo):
+    """The learner's recomputed update (weight gradients deferred over the T steps) gives the
+    gradients of plain step-by-step autograd."""
+    tr, batch = _policy_and_batch(algo, T=8)
+    returns, advantages = torch.randn_like(batch.values), torch.randn_like(batch.values)
+    grads = []
+    for scoped in (True, False):
+        if scoped:
+            terms, _ = tr.learner.losses(batch, returns, advantages)
+        else:
+            terms, _ = tr.learner._loss_tensors(batch, returns, advantages, None)
+        assert _graph_has(sum(terms.values()), "_DeferredProductBackward") == scoped
+        tr.policy.zero_grad()
+        sum(terms.values()).backward()
+        grads.append({k: p.grad.clone() for k, p in tr.policy.named_parameters()
+                      if p.grad is not None})
+    assert grads[0].keys() == grads[1].keys()
+    for k in grads[0]:
+        torch.testing.assert_close(grads[0][k], grads[1][k], atol=1e-5, rtol=1e-4, msg=k)

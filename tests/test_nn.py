@@ -70,3 +70,47 @@ def test_masked_log_softmax_gives_zero_probability_to_invalid_actions():
     logp = masked_log_softmax(torch.tensor([[1.0, 2.0, 50.0]]), mask)
     assert logp.exp()[0, 2] == 0
     torch.testing.assert_close(logp.exp().sum(), torch.tensor(1.0))
+
+
+def _recurrent_grads(defer: bool, steps: int = 7, rows: int = 3):
+    """Gradients of a loss through ``steps`` recurrent uses of the same layers."""
+    from netmarl.nn import deferred_weight_grads
+
+    torch.manual_seed(0)
+    n, h = 4, 5
+    enc = StackedLinear(n, h, h, generator=torch.Generator().manual_seed(1))
+    cell = StackedLSTMCell(n, h, h, generator=torch.Generator().manual_seed(2), input_split=2)
+    x0 = torch.randn(n, rows, h, requires_grad=True)
+    state = (torch.zeros(n, rows, h), torch.zeros(n, rows, h))
+    with deferred_weight_grads(defer):
+        x, loss = x0, 0.0
+        for t in range(steps):
+            state = cell(torch.relu(enc(x)), state)
+            x = state[0]
+            loss = loss + (x * (t + 1)).sum()
+        static = enc(x0)  # the same weight once more, outside the recurrence (other R)
+    loss = loss + static.pow(2).sum()
+    params = [x0, *enc.parameters(), *cell.parameters()]
+    return torch.autograd.grad(loss, params)
+
+
+def test_deferred_weight_grads_equal_step_by_step_grads():
+    plain, deferred = _recurrent_grads(False), _recurrent_grads(True)
+    for a, b in zip(plain, deferred):
+        torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-5)
+    assert any(g.abs().sum() > 0 for g in deferred)
+
+
+def test_deferred_weight_grads_leave_no_grad_and_nested_scopes_plain():
+    from netmarl.nn import affine, deferred_weight_grads
+
+    w = torch.randn(2, 3, 4, requires_grad=True)
+    x, b = torch.randn(2, 1, 3), torch.zeros(2, 1, 4)
+    with deferred_weight_grads():
+        with torch.no_grad():
+            assert affine(b, x, w).grad_fn is None
+        with deferred_weight_grads():  # joins the outer scope
+            y = affine(b, x, w)
+        assert "Add" in type(y.grad_fn).__name__  # deferred product + bias, not BaddbmmBackward
+    (g,) = torch.autograd.grad(y.sum(), [w])
+    torch.testing.assert_close(g, x.transpose(1, 2).expand(2, 3, 4))  # d sum(x W) / dW

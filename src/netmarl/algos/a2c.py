@@ -17,7 +17,7 @@ from pydantic import ConfigDict, Field
 
 from netmarl.algos.policy import Evaluated, NetworkedPolicy, State
 from netmarl.config import StrictModel
-from netmarl.nn import allow_recompiles
+from netmarl.nn import allow_recompiles, deferred_weight_grads
 
 __all__ = ["A2CConfig", "Batch", "RolloutBuffer", "spatial_weights", "training_rewards",
            "nstep_returns", "A2CLearner", "NumericalError"]
@@ -229,8 +229,9 @@ class A2CLearner:
         """
         if tracked is None and self._recompute_terms is not None:
             terms, logs = self._recompute_terms(batch, returns, advantages, None)
-        else:
-            terms, logs = self._loss_tensors(batch, returns, advantages, tracked)
+        else:  # eager: the recomputed batch's per-step weight gradients in one product each
+            with deferred_weight_grads(tracked is None):
+                terms, logs = self._loss_tensors(batch, returns, advantages, tracked)
         return terms, {k: float(v) for k, v in logs.items()}
 
     def _loss_tensors(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,

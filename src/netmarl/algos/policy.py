@@ -23,7 +23,8 @@ import torch
 from torch import nn
 
 from netmarl.algos.base import CommProtocol, ProtocolContext
-from netmarl.nn import StackedLinear, StackedLSTMCell, allow_recompiles, masked_log_softmax
+from netmarl.nn import (StackedLinear, StackedLSTMCell, affine, allow_recompiles,
+                        masked_log_softmax)
 
 __all__ = ["NetworkedPolicy", "Unrolled", "ActStep", "Evaluated"]
 
@@ -129,7 +130,7 @@ class NetworkedPolicy(nn.Module):
                              f", got {tuple(obs.shape)}")
         enc = self.protocol.encode(to_agent_first(obs), to_agent_first(fingerprints))
         static_w = self.lstm.weight_ih_blocks[0]
-        static_gates = torch.baddbmm(self.lstm.bias, enc.static, static_w).view(N, T, B, -1)
+        static_gates = affine(self.lstm.bias, enc.static, static_w).view(N, T, B, -1)
         # unbind, not static_gates[:, t]: one backward node stacks the T step gradients, where
         # T selects would each zero-fill and add a gradient of the full [N, T, B, 4H] tensor.
         gate_steps = static_gates.unbind(1)  # T x [N, B, 4H]
@@ -149,7 +150,7 @@ class NetworkedPolicy(nn.Module):
             gates = gate_steps[t]
             if self.protocol.dynamic_size:
                 dyn, aux = self.protocol.message({k: v[t] for k, v in extras.items()}, h)
-                gates = torch.baddbmm(gates, dyn, dyn_w)
+                gates = affine(gates, dyn, dyn_w)
                 aux_steps.append(aux)
             h, c = self.lstm(None, (h, c), gates_x=gates)
             hiddens.append(h)

@@ -1,7 +1,8 @@
 """Stacked per-agent layers: every agent has its own weights, all agents run in one ``bmm``.
 
 Tensors are laid out agent-first, ``[N, R, F]`` (N agents, R rows = time x copies, F features), so
-each layer is a single ``torch.baddbmm`` with no transposes (DESIGN.md, "The data path").
+each layer is a single ``torch.baddbmm`` with no transposes (DESIGN.md, "The data path"), through
+:func:`affine`, which can defer weight gradients over time steps (:mod:`netmarl.nn.deferred`).
 
 Heterogeneous agents (Monaco) and absent neighbours use padding. A layer may take an
 ``in_mask [N, in]`` (and ``out_mask [N, out]``) naming each agent's real inputs (outputs): the
@@ -20,8 +21,10 @@ import math
 import torch
 from torch import nn
 
-__all__ = ["StackedLinear", "StackedLSTMCell", "allow_recompiles", "masked_log_softmax",
-           "orthogonal_stack"]
+from netmarl.nn.deferred import affine, deferred_weight_grads
+
+__all__ = ["StackedLinear", "StackedLSTMCell", "affine", "allow_recompiles",
+           "deferred_weight_grads", "masked_log_softmax", "orthogonal_stack"]
 
 
 def orthogonal_stack(n: int, fan_in: int, fan_out: int, in_mask: torch.Tensor | None = None,
@@ -106,7 +109,7 @@ class StackedLinear(nn.Module):
         if x.dim() != 3 or x.shape[0] != self.n_agents or x.shape[2] != self.in_features:
             raise ValueError(f"StackedLinear expected [N={self.n_agents}, R, in="
                              f"{self.in_features}], got {tuple(x.shape)}")
-        return torch.baddbmm(self.bias, x, self.weight)
+        return affine(self.bias, x, self.weight)
 
     def extra_repr(self) -> str:
         return f"n_agents={self.n_agents}, in={self.in_features}, out={self.out_features}"
@@ -147,7 +150,7 @@ class StackedLSTMCell(nn.Module):
 
     def input_gates(self, x: torch.Tensor) -> torch.Tensor:
         """The input part of the gates, ``[N, R, 4H]``; may be precomputed for many steps."""
-        return torch.baddbmm(self.bias, x, self.weight_ih)
+        return affine(self.bias, x, self.weight_ih)
 
     def forward(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor],
                 gates_x: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -157,7 +160,7 @@ class StackedLSTMCell(nn.Module):
                 raise ValueError(f"StackedLSTMCell expected x [N={self.n_agents}, R, "
                                  f"{self.input_size}], got {tuple(x.shape)}")
             gates_x = self.input_gates(x)
-        gates = torch.baddbmm(gates_x, h, self.weight_hh)  # [N, R, 4H]
+        gates = affine(gates_x, h, self.weight_hh)  # [N, R, 4H]
         return _LSTMPointwise.apply(gates, c)
 
 
