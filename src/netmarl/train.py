@@ -26,7 +26,6 @@ from netmarl.algos.a2c import A2CConfig, A2CLearner, RolloutBuffer
 from netmarl.algos.policy import Evaluated
 from netmarl.config import ConfigError, StrictModel, build
 from netmarl.envs import env_config, make, scenario_names
-from netmarl.nn import deferred_weight_grads
 from netmarl.rollout import run_episodes, uniform_fingerprints
 
 __all__ = ["TrainConfig", "Trainer", "load_preset", "resolve_config", "TRAIN_FIELDS"]
@@ -238,19 +237,6 @@ class Trainer:
         self.state = (self.state[0].detach(), self.state[1].detach())  # truncate BPTT here
         buf, start_state, ended = self.buffer, self.state, []
         tracked = []
-        # training on the rollout's graph: defer its per-step weight gradients (netmarl.nn)
-        with deferred_weight_grads(self.config.reuses_rollout_graph):
-            self._collect_steps(ended, tracked)
-        self.env_steps += buf.T * self.config.num_envs  # control steps over all copies
-        self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
-                                                      self.state, self.generator)
-        self._start_state = start_state
-        self._tracked = _stack_tracked(tracked) if tracked else None
-        return ended
-
-    def _collect_steps(self, ended: list[dict[str, Any]], tracked: list[Evaluated]) -> None:
-        """The ``T_B`` steps of :meth:`collect`, appending to ``ended`` and ``tracked``."""
-        buf = self.buffer
         for t in range(buf.T):
             if self.config.reuses_rollout_graph:
                 out, ev = self.policy.act_tracked(self.obs, self.fp, self.first, self.state,
@@ -270,6 +256,12 @@ class Trainer:
             if done.any():
                 self.fp = torch.where(self.first[:, None, None], self._uniform_fp, out.probs)
             ended += self._account(info, done)
+        self.env_steps += buf.T * self.config.num_envs  # control steps over all copies
+        self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
+                                                      self.state, self.generator)
+        self._start_state = start_state
+        self._tracked = _stack_tracked(tracked) if tracked else None
+        return ended
 
     def _account(self, info: dict[str, Any], done: np.ndarray) -> list[dict[str, Any]]:
         g = info["global_reward"]
