@@ -54,6 +54,19 @@ def test_recomputed_policy_equals_behaviour_policy():
     torch.testing.assert_close(ev.value.T.reshape(T, B, N), batch.values, atol=1e-5, rtol=1e-5)
 
 
+def _gradients(tr, terms) -> dict[str, torch.Tensor]:
+    """The policy's parameter gradients of the summed loss ``terms``."""
+    tr.policy.zero_grad()
+    sum(terms.values()).backward()
+    return {k: p.grad.clone() for k, p in tr.policy.named_parameters() if p.grad is not None}
+
+
+def _assert_same_gradients(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=1e-5, rtol=1e-4, msg=k)
+
+
 @pytest.mark.parametrize("algo", ["neurcomm", "imagcomm", "dial", "ia2c_fp"])
 def test_rollout_graph_gives_the_same_gradients_as_recomputation(algo):
     cfg = resolve_config("cacc_catchup", algo, {"num_envs": 2, "a2c.batch_size": 8,
@@ -64,16 +77,9 @@ def test_rollout_graph_gives_the_same_gradients_as_recomputation(algo):
     batch = tr.buffer.batch(tr._bootstrap, tr._start_state)
     returns = torch.randn_like(batch.values)
     advantages = torch.randn_like(batch.values)
-    grads = []
-    for tracked in (tr._tracked, None):
-        terms, _ = tr.learner.losses(batch, returns, advantages, tracked)
-        tr.policy.zero_grad()
-        sum(terms.values()).backward()
-        grads.append({k: p.grad.clone() for k, p in tr.policy.named_parameters()
-                      if p.grad is not None})
-    assert grads[0].keys() == grads[1].keys()
-    for k in grads[0]:
-        torch.testing.assert_close(grads[0][k], grads[1][k], atol=1e-5, rtol=1e-4, msg=k)
+    grads = [_gradients(tr, tr.learner.losses(batch, returns, advantages, tracked)[0])
+             for tracked in (tr._tracked, None)]
+    _assert_same_gradients(*grads)
 
 
 def test_entropy_term_raises_entropy():
@@ -196,17 +202,8 @@ def test_deferred_weight_grads_equal_plain_autograd(algo):
     gradients of plain step-by-step autograd."""
     tr, batch = _policy_and_batch(algo, T=8)
     returns, advantages = torch.randn_like(batch.values), torch.randn_like(batch.values)
-    grads = []
-    for scoped in (True, False):
-        if scoped:
-            terms, _ = tr.learner.losses(batch, returns, advantages)
-        else:
-            terms, _ = tr.learner._loss_tensors(batch, returns, advantages, None)
-        assert _graph_has(sum(terms.values()), "_DeferredProductBackward") == scoped
-        tr.policy.zero_grad()
-        sum(terms.values()).backward()
-        grads.append({k: p.grad.clone() for k, p in tr.policy.named_parameters()
-                      if p.grad is not None})
-    assert grads[0].keys() == grads[1].keys()
-    for k in grads[0]:
-        torch.testing.assert_close(grads[0][k], grads[1][k], atol=1e-5, rtol=1e-4, msg=k)
+    scoped, _ = tr.learner.losses(batch, returns, advantages)  # the deferral scope inside
+    plain, _ = tr.learner._loss_tensors(batch, returns, advantages, None)  # no scope
+    assert _graph_has(sum(scoped.values()), "_DeferredProductBackward")
+    assert not _graph_has(sum(plain.values()), "_DeferredProductBackward")
+    _assert_same_gradients(_gradients(tr, scoped), _gradients(tr, plain))
