@@ -163,3 +163,28 @@ def test_any_platoon_size_and_interval():
     obs = env.reset(seed=0)
     assert obs.shape == (3, 32, 5) and env.spec.episode_steps == 150
     assert env.graph.n_agents == 32
+
+
+def test_ovm_speed_matches_the_piecewise_definition():
+    from netmarl.envs.cacc import CACCConfig, ovm_speed
+
+    cfg = CACCConfig(headway_st=4.0, headway_go=31.0, speed_max=27.0)
+    h = np.concatenate([np.linspace(-3.0, 40.0, 2001), [4.0, 31.0, np.nextafter(31.0, 0.0)]])
+    ramp = 13.5 * (1.0 - np.cos(np.pi * (h - 4.0) / 27.0))
+    expected = np.where(h <= 4.0, 0.0, np.where(h >= 31.0, 27.0, ramp))
+    np.testing.assert_array_equal(ovm_speed(h, cfg), expected)
+
+
+def test_state_round_trip_continues_the_same_trajectory():
+    rng = np.random.default_rng(3)
+    acts = rng.integers(0, 4, size=(200, 3, 8))
+    env = make("cacc_slowdown", num_envs=3, mode="train")
+    env.reset(seed=40)
+    for a in acts[:90]:
+        env.step(a)
+    restored = make("cacc_slowdown", num_envs=3, mode="train")
+    restored.load_state_dict(env.state_dict())
+    for a in acts[90:]:
+        expected, got = env.step(a), restored.step(a)
+        for x, y in zip(expected[:3], got[:3]):
+            np.testing.assert_array_equal(x, y)

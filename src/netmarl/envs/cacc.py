@@ -82,10 +82,21 @@ class CACCConfig(StrictModel):
 
 
 def ovm_speed(h: np.ndarray, cfg: CACCConfig) -> np.ndarray:
-    """Optimal-velocity target speed V(h) (env_spec 4.2), elementwise."""
+    """Optimal-velocity target speed V(h) (env_spec 4.2), elementwise.
+
+    ``V = v_max / 2 (1 - cos(pi (h - h_st) / (h_go - h_st)))`` on ``[h_st, h_go]``, 0 below and
+    ``v_max`` above. Clipping ``h`` to ``h_st`` gives the lower branch exactly (cos(0) = 1), so
+    one ``where`` remains.
+    """
     span = cfg.headway_go - cfg.headway_st
-    ramp = 0.5 * cfg.speed_max * (1.0 - np.cos(np.pi * (h - cfg.headway_st) / span))
-    return np.where(h <= cfg.headway_st, 0.0, np.where(h >= cfg.headway_go, cfg.speed_max, ramp))
+    ramp = 0.5 * cfg.speed_max * (
+        1.0 - np.cos(np.pi * (np.maximum(h, cfg.headway_st) - cfg.headway_st) / span))
+    return np.where(h >= cfg.headway_go, cfg.speed_max, ramp)
+
+
+def _clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    """``np.clip`` for scalar bounds as two ufunc calls (a third of its overhead at small B)."""
+    return np.minimum(np.maximum(x, low), high)
 
 
 class CACCEnv(BatchedEnv):
@@ -118,6 +129,8 @@ class CACCEnv(BatchedEnv):
         self._seeds = np.zeros(B, dtype=np.int64)
         self._started = False
         self._terminal: dict[str, np.ndarray] = {}
+        # predecessor and OVM speeds [B, N] of the current state (set by _observe)
+        self._current = (np.zeros((B, N)), np.zeros((B, N)))
 
     # ------------------------------------------------------------------ episodes
     def _initial_state(self, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -167,15 +180,21 @@ class CACCEnv(BatchedEnv):
         return np.concatenate([leader[:, None], v[:, :-1]], axis=1)
 
     def _observe(self) -> np.ndarray:
-        """The five features of env_spec 4.5 at the current step, ``[B, N, 5]`` float32."""
+        """The five features of env_spec 4.5 at the current step, ``[B, N, 5]`` float32.
+
+        Also keeps the predecessor speeds and OVM speeds of this state for the next
+        :meth:`step`, which needs the same two arrays (every state change ends here).
+        """
         cfg = self.config
         h, v, u = self._h, self._v, self._u
         v_pred = self._predecessor_speed(v, self._v0[self._rows, self._t])
+        v_ovm = ovm_speed(h, cfg)
+        self._current = (v_pred, v_ovm)
         scale = cfg.speed_diff_scale
         obs = np.stack([
             (v - cfg.speed_target) / cfg.speed_target,
-            np.clip((v_pred - v) / scale, -2.0, 2.0),
-            np.clip((ovm_speed(h, cfg) - v) / scale, -2.0, 2.0),
+            _clip((v_pred - v) / scale, -2.0, 2.0),
+            _clip((v_ovm - v) / scale, -2.0, 2.0),
             (h + (v_pred - v) * cfg.control_interval - cfg.headway_target) / cfg.headway_target,
             u / cfg.accel_max,
         ], axis=-1)  # [B, N, 5]
@@ -195,9 +214,9 @@ class CACCEnv(BatchedEnv):
         cfg, dt, rows = self.config, self.config.control_interval, self._rows
         h, v = self._h, self._v
         alpha, beta = ACTION_GAINS[a, 0], ACTION_GAINS[a, 1]  # [B, N] each
-        v_pred = self._predecessor_speed(v, self._v0[rows, self._t])
-        u_des = alpha * (ovm_speed(h, cfg) - v) + beta * (v_pred - v)
-        v_new = np.clip(v + np.clip(u_des, cfg.accel_min, cfg.accel_max) * dt, 0.0, cfg.speed_max)
+        v_pred, v_ovm = self._current  # of the current state, from the last _observe
+        u_des = alpha * (v_ovm - v) + beta * (v_pred - v)
+        v_new = _clip(v + _clip(u_des, cfg.accel_min, cfg.accel_max) * dt, 0.0, cfg.speed_max)
         u_new = (v_new - v) / dt
         v_pred_new = self._predecessor_speed(v_new, self._v0[rows, self._t + 1])
         h_new = h + 0.5 * dt * ((v_pred + v_pred_new) - (v + v_new))
@@ -251,6 +270,7 @@ class CACCEnv(BatchedEnv):
                                  f"expected {getattr(self, k).shape}")
             setattr(self, k, value.astype(getattr(self, k).dtype).copy())
         self._started = bool(state["started"])
+        self._observe()  # the cached arrays of the restored state
 
     @property
     def episode_seeds(self) -> np.ndarray:
