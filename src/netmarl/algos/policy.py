@@ -99,7 +99,7 @@ class NetworkedPolicy(nn.Module):
                                     generator=g)
         sizes = torch.as_tensor(ctx.spec.action_sizes)
         self.register_buffer("_last_action", (sizes - 1)[:, None], persistent=False)  # [N, 1]
-        self._compiled_step = None
+        self._compiled_step = self._compiled_act = None
 
     def enable_compile(self) -> None:
         """Run every rollout step through ``torch.compile`` (inductor; needs a C++ compiler).
@@ -108,6 +108,13 @@ class NetworkedPolicy(nn.Module):
         """
         allow_recompiles()
         self._compiled_step = torch.compile(self._decide_tensors, dynamic=False)
+        # Acting without autograd (every rollout step when the update recomputes the batch,
+        # and the bootstrap values) runs through inductor's C++ wrapper: the step's few dozen
+        # kernels are called from one C++ function instead of one Python line each (1.12x /
+        # 1.15x per NeurComm / ImagComm step at B = 1, benchmarks/analysis.md). The step with
+        # autograd keeps the Python wrapper: its backward graph would make the C++ build slow.
+        self._compiled_act = torch.compile(self._decide_tensors, dynamic=False,
+                                           options={"cpp_wrapper": True})
 
     # ------------------------------------------------------------------ recurrent trunk
     def initial_state(self, num_envs: int) -> State:
@@ -193,7 +200,8 @@ class NetworkedPolicy(nn.Module):
         # The uniform draw stays outside the (optionally compiled) step: one generator stream.
         u = None if greedy else torch.rand(self.ctx.n_agents, obs.shape[0], 1,
                                            generator=generator)  # [N, B, 1]
-        fn = self._compiled_step or self._decide_tensors
+        fn = (self._compiled_step if torch.is_grad_enabled() else self._compiled_act
+              ) or self._decide_tensors
         actions, probs, chosen, value, entropy, h, c, aux = fn(obs, fingerprints, first,
                                                                state[0], state[1], u)
         # probs contiguous: they are the next step's fingerprints, and a compiled step
