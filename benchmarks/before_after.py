@@ -23,7 +23,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
-#: (label, scenario, algo, overrides, versions) measured; "compile" exists only after the change
+#: (label, scenario, algo, overrides, versions) measured; the compiled cases measure "before"
+#: too when the older revision has the compile option
 CASES = [
     ("neurcomm B=1", "cacc_catchup", "neurcomm", {"num_envs": 1}, ("before", "after")),
     ("neurcomm B=16", "cacc_catchup", "neurcomm", {"num_envs": 16}, ("before", "after")),
@@ -67,8 +68,16 @@ def main() -> None:
     parser.add_argument("--out", default=str(HERE / "results" / "before_after.json"))
     parser.add_argument("--no-compiled", action="store_true",
                         help="skip the compiled cases (minutes of compilation each)")
+    parser.add_argument("--cases", help="comma list of case labels to run (default: all), "
+                        "e.g. 'imagcomm B=1 compiled,neurcomm B=1'")
     args = parser.parse_args()
     cases = [c for c in CASES if not (args.no_compiled and c[3].get("compile"))]
+    if args.cases:
+        wanted = [w.strip() for w in args.cases.split(",")]
+        unknown = sorted(set(wanted) - {c[0] for c in CASES})
+        if unknown:
+            parser.error(f"unknown case(s) {unknown}; valid: {[c[0] for c in CASES]}")
+        cases = [c for c in cases if c[0] in wanted]
     rev = subprocess.run(["git", "rev-parse", "--short", args.before], cwd=ROOT, check=True,
                          capture_output=True, text=True).stdout.strip()
     after = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, check=True,
@@ -79,8 +88,12 @@ def main() -> None:
                        check=True, capture_output=True)
         try:
             sources = {"before": tree / "src", "after": ROOT / "src"}
+            # a compiled case runs both versions once the older one has the compile option
+            before_compiles = "compile: bool" in (tree / "src/netmarl/train.py").read_text()
             rows = []
             for label, scenario, algo, over, versions in cases:
+                if over.get("compile") and before_compiles:
+                    versions = ("before", "after")
                 iters = {1: 30, 16: 6}.get(over["num_envs"], 3)
                 rates: dict[str, list[float]] = {v: [] for v in versions}
                 for rep in range(args.reps):  # alternate the order: no version always first
