@@ -110,9 +110,9 @@ class NetworkedPolicy(nn.Module):
         self._compiled_step = torch.compile(self._decide_tensors, dynamic=False)
         # Acting without autograd (every rollout step when the update recomputes the batch,
         # and the bootstrap values) runs through inductor's C++ wrapper: the step's few dozen
-        # kernels are called from one C++ function instead of one Python line each (1.12x /
-        # 1.15x per NeurComm / ImagComm step at B = 1, benchmarks/analysis.md). The step with
-        # autograd keeps the Python wrapper: its backward graph would make the C++ build slow.
+        # kernels are called from one C++ function instead of one Python line each: the same
+        # outputs, 1.1-1.2x faster per step at B = 1 (benchmarks/bench_act_step.py). The step
+        # with autograd keeps the Python wrapper (its backward graph makes the C++ build slow).
         self._compiled_act = torch.compile(self._decide_tensors, dynamic=False,
                                            options={"cpp_wrapper": True})
 

@@ -1,0 +1,88 @@
+"""The compiled acting step with inductor's Python wrapper against its C++ wrapper, in one process.
+
+``NetworkedPolicy.enable_compile`` runs acting without autograd through ``cpp_wrapper``; this
+script shows why. For each algorithm it compiles the same B = 1 step both ways, checks that they
+return the same tensors, then times them in alternating blocks (so that machine load hits both
+alike) and writes ``benchmarks/results/act_step.json``.
+
+    python benchmarks/bench_act_step.py --algos neurcomm,imagcomm --reps 7
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+from netmarl.nn import allow_recompiles
+from netmarl.train import Trainer, resolve_config
+
+HERE = Path(__file__).resolve().parent
+WRAPPERS = {"python": {}, "cpp": {"cpp_wrapper": True}}
+
+
+def time_steps(algo: str, scenario: str, reps: int, calls: int) -> dict:
+    """Microseconds per compiled step call for each wrapper (median and all repetitions)."""
+    trainer = Trainer(resolve_config(scenario, algo, {"num_envs": 1, "log_test_episodes": False}))
+    policy = trainer.policy
+    allow_recompiles()
+    steps = {name: torch.compile(policy._decide_tensors, dynamic=False, options=opts)
+             for name, opts in WRAPPERS.items()}
+    N, B = policy.ctx.n_agents, 1
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(B, N, policy.ctx.obs_dim, generator=gen)  # [B, N, S]
+    fingerprints = torch.rand(B, N, policy.ctx.n_actions, generator=gen)  # [B, N, A]
+    first = torch.zeros(B, dtype=torch.bool)  # [B]
+    h, c = policy.initial_state(B)  # [N, B, H] each
+    uniforms = torch.rand(N, B, 1, generator=gen)  # [N, B, 1]
+    args = (obs, fingerprints, first, h, c, uniforms)
+    compile_s, outputs = {}, {}
+    with torch.no_grad():
+        for name, step in steps.items():
+            t0 = time.perf_counter()
+            outputs[name] = step(*args)
+            compile_s[name] = round(time.perf_counter() - t0, 1)
+        for a, b in zip(outputs["python"][:7], outputs["cpp"][:7]):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)
+        runs: dict[str, list[float]] = {name: [] for name in steps}
+        for rep in range(reps):
+            for name in (list(steps) if rep % 2 == 0 else list(steps)[::-1]):
+                for _ in range(calls // 10):  # warm the caches for this variant
+                    steps[name](*args)
+                t0 = time.perf_counter()
+                for _ in range(calls):
+                    steps[name](*args)
+                runs[name].append((time.perf_counter() - t0) / calls * 1e6)
+    trainer.close()
+    median = {name: statistics.median(v) for name, v in runs.items()}
+    return {"algo": algo, "scenario": scenario, "us_per_step": median, "runs": runs,
+            "speedup": median["python"] / median["cpp"], "compile_s": compile_s}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algos", default="neurcomm,imagcomm")
+    parser.add_argument("--scenario", default="cacc_catchup")
+    parser.add_argument("--reps", type=int, default=7)
+    parser.add_argument("--calls", type=int, default=300, help="step calls per timed block")
+    parser.add_argument("--out", default=str(HERE / "results" / "act_step.json"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = []
+    for algo in args.algos.split(","):
+        row = time_steps(algo.strip(), args.scenario, args.reps, args.calls)
+        print(json.dumps({k: row[k] for k in ("algo", "us_per_step", "speedup")}), flush=True)
+        rows.append(row)
+    result = {"date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+              "torch": torch.__version__, "reps": args.reps, "calls": args.calls, "rows": rows}
+    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
