@@ -196,6 +196,29 @@ def test_a_failing_point_is_reported_and_the_others_finish(tmp_path, capsys):
         report.read_text()
 
 
+def test_report_lists_only_failed_points_that_are_still_unevaluated(swept, tmp_path):
+    """A point can fail in the last sweep (another process held its lock) and be evaluated by
+    that other process; the report lists only failures whose run is not in the tables."""
+    root = tmp_path / "root"
+    shutil.copytree(swept, root)
+    rows = read_csv(root / "sweep_results.csv")
+    fields = list(rows[0])
+    done = dict(rows[0], run_dir=str(root / rows[0]["scenario"] / rows[0]["label"] /
+                                     f"seed{rows[0]['seed']}"),
+                status="failed", error="RunLockedError: in use by PID 1")
+    missing = dict(done, seed="7", run_dir=str(root / "cacc_catchup" / "ia2c" / "seed7"),
+                   error="RunDirError: not a folder")
+    with open(root / "sweep_results.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fields, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows([done, missing])
+    report = tmp_path / "report.md"
+    assert main(["report", str(root), "--out", str(report)]) == 0
+    text = section(report.read_text(), "Runs that are missing from the tables:")
+    assert "- failed in the last sweep: cacc_catchup/ia2c/seed7: RunDirError" in text
+    assert "RunLockedError" not in text
+
+
 def test_a_run_folder_with_another_config_is_a_failed_point(swept, tmp_path):
     shutil.copytree(swept / "cacc_catchup" / "ia2c" / "seed0",
                     tmp_path / "cacc_catchup" / "ia2c" / "seed0")

@@ -312,13 +312,18 @@ def _fraction(steps: int) -> str:
 
 
 def _run_problems(runs: Rows, root: Path) -> list[str]:
+    """Runs without an evaluation, and the last sweep's failed points that are still missing
+    (a point that failed there, for example on another process's lock, and was evaluated since
+    is in the tables, so it is not listed)."""
     lines = [f"- not evaluated (no eval/summary.json): {r['path']}" for r in runs
              if r.get("mean_reward") is None]
+    evaluated = {(root / r["path"]).resolve() for r in runs if r.get("mean_reward") is not None}
     path = root / "sweep_results.csv"
     if path.is_file():
         with open(path, newline="", encoding="utf-8") as fh:
             lines += [f"- failed in the last sweep: {r['scenario']}/{r['label']}/seed{r['seed']}"
-                      f": {r['error']}" for r in csv.DictReader(fh) if r["status"] == "failed"]
+                      f": {r['error']}" for r in csv.DictReader(fh)
+                      if r["status"] == "failed" and Path(r["run_dir"]).resolve() not in evaluated]
     return ["", "Runs that are missing from the tables:", ""] + (lines or ["- none"])
 
 
