@@ -1,8 +1,9 @@
-"""The compiled acting step with inductor's Python wrapper against its C++ wrapper, in one process.
+"""The compiled acting step three ways, in one process: ``torch.compile`` with inductor's Python
+wrapper, with its C++ wrapper, and compiled ahead of time (AOTInductor, ``netmarl.nn.aot``).
 
-``NetworkedPolicy.enable_compile`` runs acting without autograd through ``cpp_wrapper``; this
-script shows why. For each algorithm it compiles the same B = 1 step both ways, checks that they
-return the same tensors, then times them in alternating blocks (so that machine load hits both
+``NetworkedPolicy.enable_compile`` runs acting without autograd through the AOT step; this
+script shows why. For each algorithm it compiles the same B = 1 step each way, checks that they
+return the same tensors, then times them in alternating blocks (so that machine load hits all
 alike) and writes ``benchmarks/results/act_step.json``.
 
     python benchmarks/bench_act_step.py --algos neurcomm,imagcomm --reps 7
@@ -20,19 +21,21 @@ from pathlib import Path
 import torch
 
 from netmarl.nn import allow_recompiles
+from netmarl.nn.aot import AOTStep
 from netmarl.train import Trainer, resolve_config
 
 HERE = Path(__file__).resolve().parent
-WRAPPERS = {"python": {}, "cpp": {"cpp_wrapper": True}}
+WRAPPERS = {"python": {}, "cpp": {"cpp_wrapper": True}}  # torch.compile options
 
 
 def time_steps(algo: str, scenario: str, reps: int, calls: int) -> dict:
-    """Microseconds per compiled step call for each wrapper (median and all repetitions)."""
+    """Microseconds per compiled step call for each variant (median and all repetitions)."""
     trainer = Trainer(resolve_config(scenario, algo, {"num_envs": 1, "log_test_episodes": False}))
     policy = trainer.policy
     allow_recompiles()
     steps = {name: torch.compile(policy._decide_tensors, dynamic=False, options=opts)
              for name, opts in WRAPPERS.items()}
+    steps["aot"] = AOTStep(policy, policy._decide_tensors)
     N, B = policy.ctx.n_agents, 1
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(B, N, policy.ctx.obs_dim, generator=gen)  # [B, N, S]
@@ -49,9 +52,11 @@ def time_steps(algo: str, scenario: str, reps: int, calls: int) -> dict:
             compile_s[name] = round(time.perf_counter() - t0, 1)
         for a, b in zip(outputs["python"][:7], outputs["cpp"][:7]):
             torch.testing.assert_close(a, b, rtol=0, atol=0)
+        for a, b in zip(outputs["python"][:7], outputs["aot"][:7]):  # another kernel build:
+            torch.testing.assert_close(a, b)  # equal up to float rounding
         runs: dict[str, list[float]] = {name: [] for name in steps}
         for rep in range(reps):
-            for name in (list(steps) if rep % 2 == 0 else list(steps)[::-1]):
+            for name in (list(steps) if rep % 2 == 0 else list(steps)[::-1]):  # alternate
                 for _ in range(calls // 10):  # warm the caches for this variant
                     steps[name](*args)
                 t0 = time.perf_counter()
@@ -61,7 +66,8 @@ def time_steps(algo: str, scenario: str, reps: int, calls: int) -> dict:
     trainer.close()
     median = {name: statistics.median(v) for name, v in runs.items()}
     return {"algo": algo, "scenario": scenario, "us_per_step": median, "runs": runs,
-            "speedup": median["python"] / median["cpp"], "compile_s": compile_s}
+            "speedup": median["python"] / median["cpp"],
+            "aot_speedup_over_cpp": median["cpp"] / median["aot"], "compile_s": compile_s}
 
 
 def main() -> None:
@@ -76,7 +82,8 @@ def main() -> None:
     rows = []
     for algo in args.algos.split(","):
         row = time_steps(algo.strip(), args.scenario, args.reps, args.calls)
-        print(json.dumps({k: row[k] for k in ("algo", "us_per_step", "speedup")}), flush=True)
+        print(json.dumps({k: row[k] for k in ("algo", "us_per_step", "speedup",
+                                             "aot_speedup_over_cpp", "compile_s")}), flush=True)
         rows.append(row)
     result = {"date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
               "torch": torch.__version__, "reps": args.reps, "calls": args.calls, "rows": rows}

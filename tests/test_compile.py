@@ -4,6 +4,7 @@ import shutil
 
 import pytest
 import torch
+from torch._dynamo.utils import counters
 
 from netmarl.train import Trainer, resolve_config
 
@@ -15,21 +16,28 @@ pytestmark = [
 
 
 def _trainer(compile_: bool, reuse: bool) -> Trainer:
+    # a linearly decaying rate: the compiled RMSprop step must follow it without recompiling
     over = {"num_envs": 2, "a2c.batch_size": 5, "a2c.hidden": 16, "log_test_episodes": False,
-            "reuse_rollout_graph": reuse, "compile": compile_}
+            "reuse_rollout_graph": reuse, "compile": compile_, "total_steps": 40,
+            "a2c.lr_decay": "linear"}
     return Trainer(resolve_config("cacc_catchup", "imagcomm", over))
 
 
 @pytest.mark.parametrize("reuse", [False, True], ids=["recompute", "rollout-graph"])
 def test_compiled_training_matches_eager(reuse):
     eager, compiled = _trainer(False, reuse), _trainer(True, reuse)
-    for _ in range(3):
+    graphs = counters["stats"]
+    for i in range(3):
+        if i == 1:  # everything is compiled by now
+            compiled_graphs = graphs["unique_graphs"]
         eager.iteration()
         compiled.iteration()
+        assert compiled._last_logs["lr"] == eager._last_logs["lr"] < 5e-4 * (1 - 10 * i / 40)
         # the same sampled actions: the uniform draws stay outside the compiled step
         torch.testing.assert_close(compiled.buffer.actions, eager.buffer.actions)
         for key in ("imag_loss", "value_loss", "entropy"):
             assert compiled._last_logs[key] == pytest.approx(eager._last_logs[key], rel=1e-4)
+    assert graphs["unique_graphs"] == compiled_graphs  # a new learning rate did not recompile
     params = dict(eager.policy.named_parameters())
     padded = 0
     for name, p in compiled.policy.named_parameters():

@@ -285,11 +285,11 @@ class Trainer:
         """Collect one batch, update once; returns the finished-episode log rows."""
         t0 = time.perf_counter()
         ended = self._collect_with_restarts()
-        self.learner.set_progress(self.env_steps)
+        lr = self.learner.set_progress(self.env_steps)
         batch = self.buffer.batch(self._bootstrap, self._start_state)
         self._last_logs = self.learner.update(batch, self.env_steps, self._tracked)
         self._tracked = None
-        self._last_logs["lr"] = self.learner.optimizer.param_groups[0]["lr"]
+        self._last_logs["lr"] = lr
         self.updates += 1
         if ended and self.config.log_test_episodes:
             self._test_episodes(ended)

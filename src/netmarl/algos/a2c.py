@@ -135,6 +135,8 @@ class A2CLearner:
                                              foreach=True)
         self.weights = spatial_weights(distances, config.coop_gamma)  # [N, N]
         self._recompute_terms = None
+        self._optimizer_step = self.optimizer.step
+        self._tensor_lr = False  # set by enable_compile
 
     def set_progress(self, env_steps: int) -> float:
         """Apply the learning-rate schedule for ``env_steps`` done; returns the rate."""
@@ -143,7 +145,12 @@ class A2CLearner:
         if cfg.lr_decay == "linear":
             lr = max(cfg.lr_min, cfg.lr * (1.0 - env_steps / self.total_steps))
         for group in self.optimizer.param_groups:
-            group["lr"] = lr
+            if isinstance(group["lr"], torch.Tensor):  # the compiled step's: set in place
+                group["lr"].fill_(lr)
+            elif self._tensor_lr:  # a float restored from an eager run's checkpoint
+                group["lr"] = torch.tensor(lr)
+            else:
+                group["lr"] = lr
         return lr
 
     def update(self, batch: Batch, step: int, tracked: Evaluated | None = None
@@ -170,7 +177,7 @@ class A2CLearner:
         if not math.isfinite(float(grad_norm)):
             raise NumericalError(f"gradient norm is {float(grad_norm)} at env step {step}"
                                  f"{self._first_bad_gradient()}")
-        self.optimizer.step()
+        self._optimizer_step()
         self.policy.protocol.after_update(self.policy)
         self.check_parameters(step)
         logs.update({k: float(v.detach()) for k, v in terms.items()}, grad_norm=float(grad_norm),
@@ -208,9 +215,20 @@ class A2CLearner:
                     f"after the update at env step {step}; the last checkpoint is kept")
 
     def enable_compile(self) -> None:
-        """Compile the recomputed forward pass and its backward with ``torch.compile``."""
+        """Compile the recomputed forward pass and its backward, and the RMSprop step, with
+        ``torch.compile``.
+
+        The compiled RMSprop step updates every parameter in a few fused loops instead of one
+        ``foreach`` kernel per operation (about 2x faster per update for ImagComm on CACC). Its
+        learning rate becomes a 0-d tensor, changed in place by :meth:`set_progress`, so that a
+        decaying rate does not recompile the step.
+        """
         allow_recompiles()
         self._recompute_terms = torch.compile(self._loss_tensors, dynamic=False)
+        self._tensor_lr = True
+        for group in self.optimizer.param_groups:
+            group["lr"] = torch.tensor(float(group["lr"]))
+        self._optimizer_step = torch.compile(self.optimizer.step)
 
     def recompute(self, batch: Batch) -> Evaluated:
         """Re-run the batch from its start state (all agents, all steps) with autograd."""

@@ -25,6 +25,7 @@ from torch import nn
 from netmarl.algos.base import CommProtocol, ProtocolContext
 from netmarl.nn import (StackedLinear, StackedLSTMCell, affine, allow_recompiles,
                         masked_log_softmax)
+from netmarl.nn.aot import AOTStep
 
 __all__ = ["NetworkedPolicy", "Unrolled", "ActStep", "Evaluated"]
 
@@ -104,17 +105,18 @@ class NetworkedPolicy(nn.Module):
     def enable_compile(self) -> None:
         """Run every rollout step through ``torch.compile`` (inductor; needs a C++ compiler).
 
-        Same results as eager up to float rounding; the first steps pay the compilation.
+        Same results as eager up to float rounding; the first steps pay the compilation
+        (tens of seconds for each new batch shape).
         """
         allow_recompiles()
         self._compiled_step = torch.compile(self._decide_tensors, dynamic=False)
         # Acting without autograd (every rollout step when the update recomputes the batch,
-        # and the bootstrap values) runs through inductor's C++ wrapper: the step's few dozen
-        # kernels are called from one C++ function instead of one Python line each: the same
-        # outputs, 1.1-1.2x faster per step at B = 1 (benchmarks/bench_act_step.py). The step
-        # with autograd keeps the Python wrapper (its backward graph makes the C++ build slow).
-        self._compiled_act = torch.compile(self._decide_tensors, dynamic=False,
-                                           options={"cpp_wrapper": True})
+        # the bootstrap values, greedy evaluation) is compiled ahead of time (AOTInductor): no
+        # guards to check per call, 1.6-1.8x faster per step at B = 1 than torch.compile's
+        # C++-wrapped step (benchmarks/bench_act_step.py), which stays as its fallback. The
+        # step with autograd keeps torch.compile (the AOT library has no backward).
+        self._compiled_act = AOTStep(self, self._decide_tensors, fallback=torch.compile(
+            self._decide_tensors, dynamic=False, options={"cpp_wrapper": True}))
 
     # ------------------------------------------------------------------ recurrent trunk
     def initial_state(self, num_envs: int) -> State:
