@@ -141,8 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--root", default="runs", help="runs root for the default folder")
     tr.add_argument("--fresh", action="store_true", help="wipe the run folder and start over")
     tr.add_argument("--compile", action="store_true",
-                    help="torch.compile the rollout step and the update (faster; about a "
-                    "minute of compilation first; needs a C++ compiler)")
+                    help="compile the rollout step, the update and the optimiser step "
+                    "(faster at small B; about a minute of compilation first; needs a C++ "
+                    "compiler)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev = sub.add_parser("evaluate", help="evaluate a trained run on held-out seeds")
     ev.add_argument("run_dir", nargs="?", help="a run folder written by `netmarl train`")

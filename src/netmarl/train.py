@@ -64,9 +64,10 @@ class TrainConfig(StrictModel):
         None, description="train on the rollout's own autograd graph instead of recomputing the "
         "batch (same gradients); None: only when num_envs >= 4, where it is faster")
     compile: bool = Field(
-        False, description="run the rollout step and the update through torch.compile "
-        "(inductor, needs a C++ compiler): several times faster per step, about a minute of "
-        "compilation at start; results equal eager up to float rounding")
+        False, description="compile the rollout step, the update and the optimiser step "
+        "(torch.compile; acting without autograd ahead of time with AOTInductor; needs a C++ "
+        "compiler): faster per step at small B, about a minute of compilation at start; "
+        "results equal eager up to float rounding")
 
     @model_validator(mode="after")
     def _check(self) -> TrainConfig:
