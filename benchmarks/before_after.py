@@ -35,6 +35,11 @@ CASES = [
      ("after",)),
     ("imagcomm B=1 compiled", "cacc_catchup", "imagcomm", {"num_envs": 1, "compile": True},
      ("after",)),
+    # SUMO-bound: two 720-step episodes timed per measurement (about a minute each)
+    ("neurcomm atsc_grid B=1 compiled", "atsc_grid", "neurcomm",
+     {"num_envs": 1, "compile": True}, ("after",)),
+    ("neurcomm atsc_monaco B=1 compiled", "atsc_monaco", "neurcomm",
+     {"num_envs": 1, "compile": True}, ("after",)),
 ]
 
 #: run inside the measured version: warm up (includes compilation), then time whole iterations
@@ -94,7 +99,8 @@ def main() -> None:
             for label, scenario, algo, over, versions in cases:
                 if over.get("compile") and before_compiles:
                     versions = ("before", "after")
-                iters = {1: 30, 16: 6}.get(over["num_envs"], 3)
+                iters = (12 if scenario.startswith("atsc") else
+                         {1: 30, 16: 6}.get(over["num_envs"], 3))
                 rates: dict[str, list[float]] = {v: [] for v in versions}
                 for rep in range(args.reps):  # alternate the order: no version always first
                     for v in (versions if rep % 2 == 0 else versions[::-1]):

@@ -59,17 +59,19 @@ class _Library:
     """A loaded AOTInductor package called on flat tensor lists.
 
     ``AOTICompiledModel.__call__`` parses its input and output tree specs from JSON and
-    flattens the arguments on every call; at B = 1 that costs a fifth of the step. The specs are
-    parsed once here and the caller passes the flat inputs (the parameters, then the arguments
-    that are not None, the order ``torch.utils._pytree`` flattens them in).
+    flattens the arguments on every call: about a tenth of a B = 1 ImagComm step (666 against
+    590 us on a loaded machine). Here the output spec is parsed once and the caller passes the
+    flat inputs (the parameters, then the arguments that are not None: the order
+    ``torch.utils._pytree`` flattens them in, checked against it when the package is loaded).
     """
 
     def __init__(self, package: str, example: tuple):
         self.model = torch._inductor.aoti_load_package(package)
-        in_spec, out_spec = self.model.loader.get_call_spec()
+        _, out_spec = self.model.loader.get_call_spec()
         self.out_spec = pytree.treespec_loads(out_spec)
-        expected = pytree.tree_flatten((example, {}))[0]
-        if len(expected) != len(self.flat(*example)):  # the package flattens differently
+        expected = [x for x in pytree.tree_flatten((example, {}))[0]
+                    if isinstance(x, torch.Tensor)]  # what AOTICompiledModel would pass
+        if [id(x) for x in expected] != [id(x) for x in self.flat(*example)]:
             raise RuntimeError("unexpected input layout of the compiled package")
 
     @staticmethod
