@@ -26,6 +26,7 @@ Usage::
     python benchmarks/bench_atsc_env.py --short            # 900 s episodes (quick check)
     python benchmarks/bench_atsc_env.py --short --train    # plus NeurComm training steps/s
     python benchmarks/bench_atsc_env.py --grid-scaling     # grid sizes 3x3 .. 10x10
+    python benchmarks/bench_atsc_env.py --target           # the floor against B = 1 training
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -216,6 +217,32 @@ def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
     return out
 
 
+def target_run(out: Path) -> None:
+    """Training time over the static-program floor, each scenario measured in one go."""
+    rows = []
+    for scenario in ("atsc_grid", "atsc_monaco"):
+        floor = sumo_alone(scenario.removeprefix("atsc_"), 3600)
+        for compiled in (False, True):
+            train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled)
+            if "error" in train:
+                raise RuntimeError(f"{scenario} training failed: {train['error']}")
+            row = {"scenario": scenario, "compiled": compiled,
+                   "floor_steps_per_s": floor["control_steps_per_s"],
+                   "train_steps_per_s": train["train_steps_per_s"],
+                   "vs_floor": floor["control_steps_per_s"] / train["train_steps_per_s"],
+                   "vs_own_traffic": 1 / train["sim_share"], "train": train}
+            mode = "compiled" if compiled else "eager"
+            print(f"{scenario:12s} {mode:8s} floor {row['floor_steps_per_s']:6.1f} steps/s, "
+                  f"training {row['train_steps_per_s']:6.1f}: {row['vs_floor']:.2f}x the floor's "
+                  f"time, {row['vs_own_traffic']:.2f}x SUMO's own stepping", flush=True)
+            rows.append(row)
+    out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                               "sumo_version": sumo_version(), "cpus": os.cpu_count(),
+                               "load_1min_at_end": os.getloadavg()[0], "rows": rows}, indent=2)
+                   + "\n")
+    print(f"wrote {out}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="900 s episodes instead of 3600 s")
@@ -226,7 +253,14 @@ def main() -> None:
     parser.add_argument("--grid-scaling", action="store_true",
                         help="only the grid-size scaling (3x3, 5x5, 7x7, 10x10; 600 s episodes)"
                         " to benchmarks/results/atsc_scaling.json")
+    parser.add_argument("--target", action="store_true",
+                        help="only the issue's ATSC target: SUMO alone against NeurComm training "
+                        "at B = 1 (libsumo, eager and compiled), full episodes, to "
+                        "benchmarks/results/atsc_target.json")
     args = parser.parse_args()
+    if args.target:
+        target_run(RESULTS.with_name("atsc_target.json"))
+        return
     if args.grid_scaling:
         res = grid_scaling((3, 5, 7, 10), 600)
         res.update(sumo_version=sumo_version(), machine=platform.platform())
