@@ -27,6 +27,7 @@ Usage::
     python benchmarks/bench_atsc_env.py --short --train    # plus NeurComm training steps/s
     python benchmarks/bench_atsc_env.py --grid-scaling     # grid sizes 3x3 .. 10x10
     python benchmarks/bench_atsc_env.py --target           # the floor against B = 1 training
+    python benchmarks/bench_atsc_env.py --target --from-run runs/repro/atsc_grid/commnet/seed0
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -130,7 +131,7 @@ def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
 
 
 def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
-              compiled: bool = False) -> dict:
+              compiled: bool = False, from_run: str | None = None) -> dict:
     """NeurComm training steps/s (env steps per wall second over whole iterations).
 
     The first episode is a warm-up (with ``compiled``, torch.compile builds its graphs there);
@@ -140,13 +141,30 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     makes: ``1 / sim_share`` is training's cost over SUMO alone *on the same traffic*, which
     separates netmarl's own work (environment, networks, update) from how congested the policy
     makes the network (the static-program floor congests it less).
+
+    ``from_run``: instead of a fresh NeurComm, continue that run folder's training (its
+    algorithm and settings) from its newest checkpoint, so that the traffic is a trained
+    policy's.
     """
     from netmarl.train import Trainer, resolve_config
 
-    cfg = resolve_config(scenario, "neurcomm", {"num_envs": num_envs, "env.backend": backend,
-                                                "env.episode_seconds": seconds,
-                                                "compile": compiled})
+    over = {"num_envs": num_envs, "env.backend": backend, "env.episode_seconds": seconds,
+            "compile": compiled}
+    state = None
+    if from_run:
+        from netmarl.evaluate import load_run
+
+        _, cfg, steps, state, _ = load_run(Path(from_run))
+        cfg = cfg.model_copy(update={"compile": compiled, "total_steps": steps + 10 ** 6})
+        if cfg.scenario != scenario or cfg.num_envs != num_envs or cfg.env.get(
+                "episode_seconds", seconds) != seconds:
+            raise ValueError(f"{from_run} is not a {scenario} run at B = {num_envs} with "
+                             f"{seconds} s episodes")
+    else:
+        cfg = resolve_config(scenario, "neurcomm", over)
     trainer = Trainer(cfg)
+    if state is not None:
+        trainer.load_state_dict(state)
     timer = SumoStepTimer(trainer.env)
     try:
         steps = cfg.a2c.batch_size * num_envs
@@ -217,25 +235,31 @@ def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
     return out
 
 
-def target_run(out: Path) -> None:
-    """Training time over the static-program floor, each scenario measured in one go."""
-    rows = []
-    for scenario in ("atsc_grid", "atsc_monaco"):
-        floor = sumo_alone(scenario.removeprefix("atsc_"), 3600)
-        for compiled in (False, True):
-            train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled)
-            if "error" in train:
-                raise RuntimeError(f"{scenario} training failed: {train['error']}")
-            row = {"scenario": scenario, "compiled": compiled,
-                   "floor_steps_per_s": floor["control_steps_per_s"],
-                   "train_steps_per_s": train["train_steps_per_s"],
-                   "vs_floor": floor["control_steps_per_s"] / train["train_steps_per_s"],
-                   "vs_own_traffic": 1 / train["sim_share"], "train": train}
-            mode = "compiled" if compiled else "eager"
-            print(f"{scenario:12s} {mode:8s} floor {row['floor_steps_per_s']:6.1f} steps/s, "
-                  f"training {row['train_steps_per_s']:6.1f}: {row['vs_floor']:.2f}x the floor's "
-                  f"time, {row['vs_own_traffic']:.2f}x SUMO's own stepping", flush=True)
-            rows.append(row)
+def target_run(out: Path, from_runs: list[str]) -> None:
+    """Training time over the static-program floor, each scenario measured in one go: fresh
+    NeurComm eager and compiled, or (``from_runs``) each named run continued, compiled."""
+    from netmarl.evaluate import load_run
+
+    cases = ([(load_run(Path(r))[1].scenario, True, r) for r in from_runs] if from_runs else
+             [(s, c, None) for s in ("atsc_grid", "atsc_monaco") for c in (False, True)])
+    rows, floors = [], {}
+    for scenario, compiled, from_run in cases:
+        if scenario not in floors:
+            floors[scenario] = sumo_alone(scenario.removeprefix("atsc_"), 3600)
+        floor = floors[scenario]
+        train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled, from_run=from_run)
+        if "error" in train:
+            raise RuntimeError(f"{scenario} training failed: {train['error']}")
+        row = {"scenario": scenario, "compiled": compiled, "from_run": from_run,
+               "floor_steps_per_s": floor["control_steps_per_s"],
+               "train_steps_per_s": train["train_steps_per_s"],
+               "vs_floor": floor["control_steps_per_s"] / train["train_steps_per_s"],
+               "vs_own_traffic": 1 / train["sim_share"], "train": train}
+        mode = "compiled" if compiled else "eager"
+        print(f"{from_run or scenario:12s} {mode:8s} floor {row['floor_steps_per_s']:6.1f} "
+              f"steps/s, training {row['train_steps_per_s']:6.1f}: {row['vs_floor']:.2f}x the "
+              f"floor's time, {row['vs_own_traffic']:.2f}x SUMO's own stepping", flush=True)
+        rows.append(row)
     out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                "sumo_version": sumo_version(), "cpus": os.cpu_count(),
                                "load_1min_at_end": os.getloadavg()[0], "rows": rows}, indent=2)
@@ -253,13 +277,18 @@ def main() -> None:
     parser.add_argument("--grid-scaling", action="store_true",
                         help="only the grid-size scaling (3x3, 5x5, 7x7, 10x10; 600 s episodes)"
                         " to benchmarks/results/atsc_scaling.json")
+    parser.add_argument("--from-run", action="append", default=[], metavar="RUN_DIR",
+                        help="with --target: continue this ATSC run (B = 1) from its newest "
+                        "checkpoint instead of a fresh NeurComm (repeatable), to "
+                        "atsc_target_trained.json")
     parser.add_argument("--target", action="store_true",
                         help="only the issue's ATSC target: SUMO alone against NeurComm training "
                         "at B = 1 (libsumo, eager and compiled), full episodes, to "
                         "benchmarks/results/atsc_target.json")
     args = parser.parse_args()
     if args.target:
-        target_run(RESULTS.with_name("atsc_target.json"))
+        name = "atsc_target_trained.json" if args.from_run else "atsc_target.json"
+        target_run(RESULTS.with_name(name), args.from_run)
         return
     if args.grid_scaling:
         res = grid_scaling((3, 5, 7, 10), 600)
