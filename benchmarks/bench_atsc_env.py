@@ -148,8 +148,6 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     """
     from netmarl.train import Trainer, resolve_config
 
-    over = {"num_envs": num_envs, "env.backend": backend, "env.episode_seconds": seconds,
-            "compile": compiled}
     state = None
     if from_run:
         from netmarl.evaluate import load_run
@@ -161,7 +159,9 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
             raise ValueError(f"{from_run} is not a {scenario} run at B = {num_envs} with "
                              f"{seconds} s episodes")
     else:
-        cfg = resolve_config(scenario, "neurcomm", over)
+        cfg = resolve_config(scenario, "neurcomm", {"num_envs": num_envs, "env.backend": backend,
+                                                    "env.episode_seconds": seconds,
+                                                    "compile": compiled})
     trainer = Trainer(cfg)
     if state is not None:
         trainer.load_state_dict(state)
@@ -238,9 +238,10 @@ def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
 def target_run(out: Path, from_runs: list[str]) -> None:
     """Training time over the static-program floor, each scenario measured in one go: fresh
     NeurComm eager and compiled, or (``from_runs``) each named run continued, compiled."""
-    from netmarl.evaluate import load_run
+    from netmarl.runs import RunDir
 
-    cases = ([(load_run(Path(r))[1].scenario, True, r) for r in from_runs] if from_runs else
+    # the scenario from each run's config (train_run loads its checkpoint)
+    cases = ([(RunDir(r).read_config()["scenario"], True, r) for r in from_runs] if from_runs else
              [(s, c, None) for s in ("atsc_grid", "atsc_monaco") for c in (False, True)])
     rows, floors = [], {}
     for scenario, compiled, from_run in cases:
