@@ -28,6 +28,7 @@ Usage::
     python benchmarks/bench_atsc_env.py --grid-scaling     # grid sizes 3x3 .. 10x10
     python benchmarks/bench_atsc_env.py --target           # the floor against B = 1 training
     python benchmarks/bench_atsc_env.py --target --from-run runs/repro/atsc_grid/commnet/seed0
+    python benchmarks/bench_atsc_env.py --target --static-signals  # on the floor's own traffic
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -42,6 +43,7 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -131,11 +133,16 @@ def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
 
 
 def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
-              compiled: bool = False, from_run: str | None = None) -> dict:
+              compiled: bool = False, from_run: str | None = None,
+              static_signals: bool = False, timed_episodes: int = 1,
+              before_each: Callable[[], dict] | None = None) -> dict:
     """NeurComm training steps/s (env steps per wall second over whole iterations).
 
     The first episode is a warm-up (with ``compiled``, torch.compile builds its graphs there);
-    the second episode is timed, so eager and compiled runs are measured on the same stretch.
+    the next ``timed_episodes`` are timed one by one (medians returned, every episode under
+    ``episodes``), so eager and compiled runs are measured on the same stretch. ``before_each``
+    runs before each timed episode and its dict joins that episode's entry (the floor run, so
+    floor and training alternate and share the machine's drift).
     For the in-process libsumo run it also reports ``sim_share``, the fraction of the timed
     wall time spent inside SUMO's ``simulation.step`` on the traffic the training itself
     makes: ``1 / sim_share`` is training's cost over SUMO alone *on the same traffic*, which
@@ -145,6 +152,13 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     ``from_run``: instead of a fresh NeurComm, continue that run folder's training (its
     algorithm and settings) from its newest checkpoint, so that the traffic is a trained
     policy's.
+
+    ``static_signals`` (in-process libsumo, B = 1): the environment's signal commands are dropped,
+    so SUMO runs the network's static programs, exactly as in the floor run, while everything else
+    (observations, rewards, the policy's acting and sampling, the updates) runs unchanged. The
+    traffic is then the floor's, so the wall time over the floor's is netmarl's own cost on
+    equal traffic. Only the ``setRedYellowGreenState`` calls are missing (at most one per agent
+    and half-step).
     """
     from netmarl.train import Trainer, resolve_config
 
@@ -165,7 +179,13 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     trainer = Trainer(cfg)
     if state is not None:
         trainer.load_state_dict(state)
+    if static_signals:
+        copies = getattr(trainer.env._copies, "copies", None)
+        if not copies or num_envs != 1:
+            raise ValueError("static_signals needs the in-process libsumo backend at B = 1")
+        copies[0]._show = lambda strings: False  # SUMO keeps its static programs
     timer = SumoStepTimer(trainer.env)
+    episodes = []
     try:
         steps = cfg.a2c.batch_size * num_envs
         iters = max(1, (seconds // 5) // cfg.a2c.batch_size)  # one episode
@@ -173,18 +193,23 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
         for _ in range(iters):
             trainer.iteration()
         warmup = time.perf_counter() - t0
-        timer.seconds = 0.0
-        t0 = time.perf_counter()
-        for _ in range(iters):
-            trainer.iteration()
-        wall = time.perf_counter() - t0
+        for _ in range(timed_episodes):
+            extra = before_each() if before_each else {}
+            timer.seconds = 0.0
+            t0 = time.perf_counter()
+            for _ in range(iters):
+                trainer.iteration()
+            wall = time.perf_counter() - t0
+            episodes.append({"wall_s": wall, "train_steps_per_s": iters * steps / wall,
+                             "sim_share": timer.seconds / wall if timer.active else None, **extra})
     except Exception as err:  # report, do not hide, a failing algorithm
         return {"error": f"{type(err).__name__}: {err}"}
     finally:
         timer.restore()
         trainer.close()
-    return {"wall_s": wall, "warmup_s": warmup, "train_steps_per_s": iters * steps / wall,
-            "sim_share": timer.seconds / wall if timer.active else None}
+    keys = ("wall_s", "train_steps_per_s") + (("sim_share",) if timer.active else ())
+    median = {k: float(np.median([e[k] for e in episodes])) for k in keys}
+    return {"sim_share": None, **median, "warmup_s": warmup, "episodes": episodes}
 
 
 def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
@@ -235,36 +260,50 @@ def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
     return out
 
 
-def target_run(out: Path, from_runs: list[str]) -> None:
-    """Training time over the static-program floor, each scenario measured in one go: fresh
-    NeurComm eager and compiled, or (``from_runs``) each named run continued, compiled."""
+def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
+               reps: int = 3) -> None:
+    """Training time over the static-program floor: fresh NeurComm eager and compiled, or
+    (``from_runs``) each named run continued, compiled; ``static_signals``: the fresh NeurComm
+    cases on the floor's own traffic (see train_run). Per case, ``reps`` timed training episodes,
+    each right after its own floor run (SUMO's wall time on this machine drifts by 10-25 %
+    between runs minutes apart); the ratios are per pair, reported as median and range."""
     from netmarl.runs import RunDir
 
     # the scenario from each run's config (train_run loads its checkpoint)
     cases = ([(RunDir(r).read_config()["scenario"], True, r) for r in from_runs] if from_runs else
              [(s, c, None) for s in ("atsc_grid", "atsc_monaco") for c in (False, True)])
-    rows, floors = [], {}
+    rows = []
     for scenario, compiled, from_run in cases:
-        if scenario not in floors:
-            floors[scenario] = sumo_alone(scenario.removeprefix("atsc_"), 3600)
-        floor = floors[scenario]
-        train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled, from_run=from_run)
+        def floor(key: str = scenario.removeprefix("atsc_")) -> dict:
+            return {"floor_steps_per_s": sumo_alone(key, 3600)["control_steps_per_s"]}
+
+        train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled, from_run=from_run,
+                          static_signals=static_signals, timed_episodes=reps, before_each=floor)
         if "error" in train:
             raise RuntimeError(f"{scenario} training failed: {train['error']}")
+        vs_floor = [e["floor_steps_per_s"] / e["train_steps_per_s"] for e in train["episodes"]]
+        vs_own = [1 / e["sim_share"] for e in train["episodes"]]
         row = {"scenario": scenario, "compiled": compiled, "from_run": from_run,
-               "floor_steps_per_s": floor["control_steps_per_s"],
+               "static_signals": static_signals,
+               "floor_steps_per_s": float(np.median([e["floor_steps_per_s"]
+                                                     for e in train["episodes"]])),
                "train_steps_per_s": train["train_steps_per_s"],
-               "vs_floor": floor["control_steps_per_s"] / train["train_steps_per_s"],
-               "vs_own_traffic": 1 / train["sim_share"], "train": train}
+               "vs_floor": float(np.median(vs_floor)), "vs_floor_range": [min(vs_floor),
+                                                                          max(vs_floor)],
+               "vs_own_traffic": float(np.median(vs_own)),
+               "vs_own_traffic_range": [min(vs_own), max(vs_own)],
+               "train": train}
         mode = "compiled" if compiled else "eager"
         print(f"{from_run or scenario:12s} {mode:8s} floor {row['floor_steps_per_s']:6.1f} "
               f"steps/s, training {row['train_steps_per_s']:6.1f}: {row['vs_floor']:.2f}x the "
-              f"floor's time, {row['vs_own_traffic']:.2f}x SUMO's own stepping", flush=True)
+              f"floor's time ({min(vs_floor):.2f}-{max(vs_floor):.2f}), "
+              f"{row['vs_own_traffic']:.2f}x SUMO's own stepping "
+              f"({min(vs_own):.2f}-{max(vs_own):.2f}); medians of {reps}", flush=True)
         rows.append(row)
     out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                "sumo_version": sumo_version(), "cpus": os.cpu_count(),
-                               "load_1min_at_end": os.getloadavg()[0], "rows": rows}, indent=2)
-                   + "\n")
+                               "reps": reps, "load_1min_at_end": os.getloadavg()[0],
+                               "rows": rows}, indent=2) + "\n")
     print(f"wrote {out}")
 
 
@@ -282,14 +321,26 @@ def main() -> None:
                         help="with --target: continue this ATSC run (B = 1) from its newest "
                         "checkpoint instead of a fresh NeurComm (repeatable), to "
                         "atsc_target_trained.json")
+    parser.add_argument("--static-signals", action="store_true",
+                        help="with --target: drop the agents' signal commands so SUMO runs the "
+                        "floor's static programs (netmarl's cost on the floor's own traffic), to "
+                        "atsc_target_static.json")
     parser.add_argument("--target", action="store_true",
                         help="only the issue's ATSC target: SUMO alone against NeurComm training "
                         "at B = 1 (libsumo, eager and compiled), full episodes, to "
                         "benchmarks/results/atsc_target.json")
+    parser.add_argument("--reps", type=int, default=3,
+                        help="with --target: timed training episodes per case, each after its "
+                        "own floor run (default 3)")
     args = parser.parse_args()
+    if args.reps < 1:
+        parser.error(f"--reps must be at least 1, got {args.reps}")
     if args.target:
-        name = "atsc_target_trained.json" if args.from_run else "atsc_target.json"
-        target_run(RESULTS.with_name(name), args.from_run)
+        if args.static_signals and args.from_run:
+            parser.error("--static-signals measures fresh NeurComm; drop --from-run")
+        name = ("atsc_target_trained.json" if args.from_run else
+                "atsc_target_static.json" if args.static_signals else "atsc_target.json")
+        target_run(RESULTS.with_name(name), args.from_run, args.static_signals, args.reps)
         return
     if args.grid_scaling:
         res = grid_scaling((3, 5, 7, 10), 600)

@@ -60,6 +60,13 @@ def run_atsc(quick: bool) -> dict | None:
     return run_atsc_script(flags, "atsc_env.json", "ATSC benchmark")
 
 
+def run_atsc_target(static_signals: bool) -> dict | None:
+    """The ATSC target, paired floor and training episodes (3 each per case)."""
+    flags = ["--target", "--reps", "3"] + (["--static-signals"] if static_signals else [])
+    name = "atsc_target_static.json" if static_signals else "atsc_target.json"
+    return run_atsc_script(flags, name, "ATSC target benchmark")
+
+
 def run_atsc_scaling() -> dict | None:
     return run_atsc_script(["--grid-scaling"], "atsc_scaling.json",
                            "ATSC grid-scaling benchmark")
@@ -99,8 +106,8 @@ def markdown(res: dict) -> str:
         "excluded.", "",
         "`x reference`: against the reference's IA2C rate (79) for IA2C and its variants, its "
         "NeurComm rate (44) for every communicating method (the reference was timed on these "
-        "two only). `RSS`: resident memory of the benchmark process at the end of the case, its trainer "
-        "alive (the process's earlier cases included, so an upper bound per case).", "",
+        "two only). `RSS`: resident memory of the benchmark process at the end of the case, its "
+        "trainer alive (the process's earlier cases included, so an upper bound per case).", "",
         "| scenario / algorithm / B | training | x reference | floor | training / floor | "
         "RSS (MB) |", "|---|---|---|---|---|---|",
     ]
@@ -177,7 +184,12 @@ def targets_markdown(res: dict) -> list[str]:
         lines.append(f"| {algo} training at the best B >= 200x | {vb:,.0f} steps/s ({kb}) | "
                      f"{vb / ref:.0f}x | {'yes' if vb / ref >= 200 else 'no'} |")
     atsc = res.get("atsc")
-    if atsc:
+    if res.get("atsc_target"):  # paired floor / training episodes: these replace the single shot
+        lines += atsc_target_rows(res["atsc_target"]["rows"], "")
+        if res.get("atsc_target_static"):
+            lines += atsc_target_rows(res["atsc_target_static"]["rows"],
+                                      " on the floor's traffic (static programs kept)")
+    elif atsc:
         for r in atsc["env"]:
             train = (r.get("train") or {}).get("train_steps_per_s")
             if r["backend"] == "libsumo" and r["num_envs"] == 1 and train:
@@ -210,6 +222,28 @@ def targets_markdown(res: dict) -> list[str]:
                      f"slope {slope:+.2f} | | {'yes' if slope <= 0.05 else 'no'} |")
     lines += ["", "No GPU was lent to the session that ran this suite: there is no CUDA "
               "column."]
+    return lines
+
+
+def atsc_target_rows(rows: list[dict], traffic: str) -> list[str]:
+    """Target lines from ``bench_atsc_env.py --target`` rows: medians (range) of the pairs."""
+    def span(row: dict, key: str) -> str:
+        low, high = row.get(f"{key}_range", (row[key], row[key]))
+        return f"{row[key]:.2f}x ({low:.2f}-{high:.2f})"
+
+    lines = []
+    for r in rows:
+        mode = "compiled" if r["compiled"] else "eager"
+        pairs = len(r["train"].get("episodes", [None]))
+        lines.append(f"| {r['scenario']} training at B = 1 ({mode}){traffic} within 1.3x of "
+                     f"SUMO alone | {r['train_steps_per_s']:.1f} steps/s vs "
+                     f"{r['floor_steps_per_s']:.1f}, median of {pairs} | "
+                     f"{span(r, 'vs_floor')} the floor's time | "
+                     f"{'yes' if r['vs_floor'] <= 1.3 else 'no'} |")
+        lines.append(f"| {r['scenario']} training ({mode}){traffic} over SUMO's own stepping in "
+                     f"the same run (diagnostic) | SUMO {1 / r['vs_own_traffic']:.0%} of "
+                     f"training time | {span(r, 'vs_own_traffic')} SUMO's time | "
+                     f"{'yes' if r['vs_own_traffic'] <= 1.3 else 'no'} |")
     return lines
 
 
@@ -344,6 +378,9 @@ def main() -> None:
            "training": bench_training.run_training_suite(args.quick),
            "scaling": bench_training.run_scaling_suite(args.quick)}
     res["atsc"] = None if args.no_atsc else run_atsc(args.quick)
+    for static in (False, True):
+        key = "atsc_target_static" if static else "atsc_target"
+        res[key] = None if args.no_atsc or args.quick else run_atsc_target(static)
     res["atsc_scaling"] = None if args.no_atsc or args.quick else run_atsc_scaling()
     res["before_after"] = (json.loads(before_after.read_text()) if before_after.is_file()
                            else None)
