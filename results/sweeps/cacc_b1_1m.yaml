@@ -1,0 +1,12 @@
+# The paper's own batch: B = 1 env copy, 1M control steps (16,667 updates of T = 60), seed 0,
+# every learned method, compiled, test episodes off, 50 held-out evaluation seeds. A diagnostic
+# beside Table 1 (which trains at B = 8): one seed per method ranks nothing. The fifth session's
+# NeurComm and ImagComm Catch-up runs in this root are the first two points.
+root: runs/b1
+scenarios: [cacc_catchup, cacc_slowdown]
+algos: [ia2c, neurcomm, commnet, dial, imagcomm, neurcomm_2hop]
+seeds: [0]
+steps: 1000000
+overrides: {num_envs: 1, log_test_episodes: false, compile: true}
+eval_episodes: 50
+workers: 2
