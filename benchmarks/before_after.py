@@ -31,6 +31,8 @@ CASES = [
     ("imagcomm B=1", "cacc_catchup", "imagcomm", {"num_envs": 1}, ("before", "after")),
     ("imagcomm B=16", "cacc_catchup", "imagcomm", {"num_envs": 16}, ("before", "after")),
     ("neurcomm B=64", "cacc_catchup", "neurcomm", {"num_envs": 64}, ("before", "after")),
+    ("imagcomm B=64 threads=2", "cacc_catchup", "imagcomm", {"num_envs": 64, "torch_threads": 2},
+     ("before", "after")),
     ("neurcomm B=1 compiled", "cacc_catchup", "neurcomm", {"num_envs": 1, "compile": True},
      ("after",)),
     ("imagcomm B=1 compiled", "cacc_catchup", "imagcomm", {"num_envs": 1, "compile": True},

@@ -199,8 +199,9 @@ def run_training_suite(quick: bool) -> dict[str, Any]:
     # torch.compile (about a minute of compilation per case, cached on disk afterwards)
     cases += [("cacc_catchup", algo, B, True, 1) for algo in ("neurcomm", "imagcomm")
               for B in ((1,) if quick else (1, 16))]
-    # both cores of a 2-core machine for one large batch
-    cases += [("cacc_catchup", algo, 64, False, 2) for algo in ("neurcomm", "imagcomm")]
+    # both cores of a 2-core machine for the large batches (the best B is beyond 64 here)
+    cases += [("cacc_catchup", algo, B, False, 2) for algo in ("neurcomm", "imagcomm")
+              for B in ((64,) if quick else (64, 128, 256))]
     for scenario, algo, B, compiled, threads in cases:
         key = case_key(scenario, algo, B, compiled, threads)
         extra: dict[str, Any] = {"compile": True} if compiled else {}

@@ -1,6 +1,6 @@
 """Run the benchmark suite and write ``benchmarks/results/*.json`` and ``BENCHMARKS.md``.
 
-``make bench-quick`` (a few minutes) or ``make bench`` (full). The SUMO part runs
+``make bench-quick`` (a few minutes) or ``make bench`` (full, about an hour). The SUMO part runs
 ``benchmarks/bench_atsc_env.py`` in a subprocess; the training part is
 ``benchmarks/bench_training.py``.
 """
@@ -355,7 +355,8 @@ def atsc_markdown(atsc: dict) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description="netmarl benchmark suite")
-    parser.add_argument("--quick", action="store_true", help="a few minutes instead of ~30")
+    parser.add_argument("--quick", action="store_true",
+                        help="a few minutes instead of about an hour")
     parser.add_argument("--no-atsc", action="store_true", help="skip the SUMO benchmarks")
     parser.add_argument("--render", metavar="JSON", help="only rewrite BENCHMARKS.md and "
                         "scaling.png from a saved suite result (with the current "
