@@ -1,7 +1,8 @@
 # The paper's own batch: B = 1 env copy, 1M control steps (16,667 updates of T = 60), seed 0,
 # every learned method, compiled, test episodes off, 50 held-out evaluation seeds. A diagnostic
-# beside Table 1 (which trains at B = 8): one seed per method ranks nothing. The fifth session's
-# NeurComm and ImagComm Catch-up runs in this root are the first two points.
+# beside Table 1 (which trains at B = 8): one seed per method ranks nothing. As committed only
+# Catch-up ran (`--scenarios cacc_catchup`; the NeurComm and ImagComm points in the fifth
+# session, the other four in the sixth); the Slow-down points are listed for a longer session.
 root: runs/b1
 scenarios: [cacc_catchup, cacc_slowdown]
 algos: [ia2c, neurcomm, commnet, dial, imagcomm, neurcomm_2hop]
