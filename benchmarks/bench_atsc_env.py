@@ -265,7 +265,7 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
     """Training time over the static-program floor: fresh NeurComm eager and compiled, or
     (``from_runs``) each named run continued, compiled; ``static_signals``: the fresh NeurComm
     cases on the floor's own traffic (see train_run). Per case, ``reps`` timed training episodes,
-    each right after its own floor run (SUMO's wall time on this machine drifts by 10-25 %
+    each right after its own floor run (SUMO's wall time on this machine drifts by 10-30 %
     between runs minutes apart); the ratios are per pair, reported as median and range."""
     from netmarl.runs import RunDir
 
