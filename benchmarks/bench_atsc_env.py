@@ -18,7 +18,9 @@ With ``--train`` it also times NeurComm training (rollout + update, the paper's 
 same settings, as control steps per second over the second episode (the first warms up), and for
 the in-process libsumo B = 1 case also with ``compile``; there it reports the share of SUMO's
 own stepping in the training time. ``--grid-scaling`` instead measures the cost per
-agent-step of the environment and of NeurComm training on 3x3, 5x5, 7x7 and 10x10 grids.
+agent-step of the environment and of NeurComm training on 3x3, 5x5, 7x7 and 10x10 grids;
+``--breakdown`` splits compiled B = 1 training's time per control step into SUMO, acting, the
+update, observation and reward, signal commands and the rest (timed wrappers).
 
 Usage::
 
@@ -29,6 +31,7 @@ Usage::
     python benchmarks/bench_atsc_env.py --target           # the floor against B = 1 training
     python benchmarks/bench_atsc_env.py --target --from-run runs/repro/atsc_grid/commnet/seed0
     python benchmarks/bench_atsc_env.py --target --static-signals  # on the floor's own traffic
+    python benchmarks/bench_atsc_env.py --breakdown        # training's time per step by part
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -260,6 +263,85 @@ def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
     return out
 
 
+#: the parts of a training step that :func:`breakdown_run` times, as (owner, attribute) getters
+BREAKDOWN_PARTS: dict[str, Callable] = {
+    "sumo": lambda tr, copy: (copy.handle.api.simulation, "step"),
+    "acting": lambda tr, copy: (tr.policy, "act"),
+    "update": lambda tr, copy: (tr.learner, "update"),
+    "observation_reward": lambda tr, copy: (copy, "_measure"),
+    "signal_commands": lambda tr, copy: (copy, "_show"),
+}
+
+
+def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> dict:
+    """Milliseconds per control step of NeurComm training at B = 1 (libsumo in-process), by
+    part: SUMO's ``simulation.step``, acting (with the bootstrap values), the update,
+    observation and reward, the signal commands, and ``other`` (the rollout loop and the
+    environment's own bookkeeping). Timed wrappers over ``episodes`` whole episodes after a
+    warm-up episode; the policy's own traffic, so SUMO's part moves with training."""
+    from netmarl.train import Trainer, resolve_config
+
+    cfg = resolve_config(scenario, "neurcomm", {"num_envs": 1, "env.in_process": True,
+                                                "compile": compiled})
+    trainer = Trainer(cfg)
+    copy = trainer.env._copies.copies[0]
+    spent = dict.fromkeys(BREAKDOWN_PARTS, 0.0)
+    originals = []
+    for key, where in BREAKDOWN_PARTS.items():
+        owner, attr = where(trainer, copy)
+        real = getattr(owner, attr)
+        originals.append((owner, attr, real, attr in vars(owner)))
+
+        def timed(*args, _real=real, _key=key, **kwargs):
+            t = time.perf_counter()
+            try:
+                return _real(*args, **kwargs)
+            finally:
+                spent[_key] += time.perf_counter() - t
+
+        setattr(owner, attr, timed)
+    iters = trainer.env.spec.episode_steps // cfg.a2c.batch_size  # one episode
+    steps = iters * cfg.a2c.batch_size
+    rows = []
+    try:
+        for episode in range(episodes + 1):
+            spent.update(dict.fromkeys(spent, 0.0))
+            t0 = time.perf_counter()
+            for _ in range(iters):
+                trainer.iteration()
+            wall = time.perf_counter() - t0
+            if episode:  # the first episode warms up (and compiles)
+                ms = {k: 1e3 * v / steps for k, v in spent.items()}
+                rows.append({"total": 1e3 * wall / steps, **ms,
+                             "other": 1e3 * wall / steps - sum(ms.values())})
+    finally:
+        for owner, attr, real, own in originals:
+            if own:
+                setattr(owner, attr, real)
+            else:  # a bound method: drop the instance attribute, the class's shows again
+                delattr(owner, attr)
+        trainer.close()
+    median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+    return {"scenario": scenario, "compiled": compiled, "steps_per_episode": steps,
+            "ms_per_step": median, "episodes": rows}
+
+
+def write_breakdown(out: Path, episodes: int) -> None:
+    """:func:`breakdown_run` for both scenarios, printed as a table and written to ``out``."""
+    rows = [breakdown_run(scenario, episodes) for scenario in ("atsc_grid", "atsc_monaco")]
+    keys = list(rows[0]["ms_per_step"])
+    print("ms per control step, compiled NeurComm training, B = 1, libsumo in-process "
+          f"(median of {episodes} episodes)")
+    print(f"{'scenario':12s} " + " ".join(f"{k:>18s}" for k in keys))
+    for r in rows:
+        print(f"{r['scenario']:12s} " + " ".join(f"{r['ms_per_step'][k]:18.3f}" for k in keys))
+    out.write_text(json.dumps({
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "sumo_version": sumo_version(), "cpus": os.cpu_count(), "machine": platform.platform(),
+        "rows": rows}, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
 def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
                reps: int = 3) -> None:
     """Training time over the static-program floor: fresh NeurComm eager and compiled, or
@@ -329,9 +411,13 @@ def main() -> None:
                         help="only the issue's ATSC target: SUMO alone against NeurComm training "
                         "at B = 1 (libsumo, eager and compiled), full episodes, to "
                         "benchmarks/results/atsc_target.json")
+    parser.add_argument("--breakdown", action="store_true",
+                        help="only the time per control step of compiled NeurComm training at "
+                        "B = 1 by part (SUMO, acting, update, observation and reward, signal "
+                        "commands, other), both scenarios, to atsc_breakdown.json")
     parser.add_argument("--reps", type=int, default=3,
                         help="with --target: timed training episodes per case, each after its "
-                        "own floor run (default 3)")
+                        "own floor run; with --breakdown: timed episodes (default 3)")
     args = parser.parse_args()
     if args.reps < 1:
         parser.error(f"--reps must be at least 1, got {args.reps}")
@@ -341,6 +427,9 @@ def main() -> None:
         name = ("atsc_target_trained.json" if args.from_run else
                 "atsc_target_static.json" if args.static_signals else "atsc_target.json")
         target_run(RESULTS.with_name(name), args.from_run, args.static_signals, args.reps)
+        return
+    if args.breakdown:
+        write_breakdown(RESULTS.with_name("atsc_breakdown.json"), episodes=args.reps)
         return
     if args.grid_scaling:
         res = grid_scaling((3, 5, 7, 10), 600)

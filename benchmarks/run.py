@@ -67,6 +67,12 @@ def run_atsc_target(static_signals: bool) -> dict | None:
     return run_atsc_script(flags, name, "ATSC target benchmark")
 
 
+def run_atsc_breakdown() -> dict | None:
+    """Compiled B = 1 ATSC training's time per control step by part (two timed episodes)."""
+    return run_atsc_script(["--breakdown", "--reps", "2"], "atsc_breakdown.json",
+                           "ATSC breakdown")
+
+
 def run_atsc_scaling() -> dict | None:
     return run_atsc_script(["--grid-scaling"], "atsc_scaling.json",
                            "ATSC grid-scaling benchmark")
@@ -133,6 +139,7 @@ def markdown(res: dict) -> str:
                   "| operator | share | calls | us per call |", "|---|---|---|---|"]
         lines += [f"| `{o['op']}` | {o['share']:.0%} | {o['calls']:,} | {o['us_per_call']:.1f} |"
                   for o in ops]
+    lines += atsc_breakdown_markdown(res.get("atsc_breakdown"))
     lines += ["", f"Peak RSS of the training benchmark process: {tr['peak_rss_mb']:.0f} MB.", "",
               "## Scaling in the number of agents (CACC, NeurComm)", "",
               "| B | N | env steps/s | us per env step | us per agent-step |",
@@ -251,6 +258,23 @@ def table_section(title: str, intro: str, columns: list[str]) -> list[str]:
     """A ``## title`` section: its intro paragraph, then a markdown table header."""
     return [f"## {title}", "", intro, "", "| " + " | ".join(columns) + " |",
             "|" + "---|" * len(columns)]
+
+
+def atsc_breakdown_markdown(bd: dict | None) -> list[str]:
+    """The ATSC time-per-step table (``bench_atsc_env.py --breakdown``), if measured."""
+    if not bd:
+        return []
+    lines = ["", "ATSC, compiled NeurComm training at B = 1 (libsumo in-process, the policy's "
+             f"own traffic), ms per control step by part (timed wrappers, {bd['date']}; median "
+             "of the timed episodes):", "",
+             "| scenario | total | SUMO | acting | update | observation and reward | "
+             "signal commands | other |", "|---|---|---|---|---|---|---|---|"]
+    for r in bd["rows"]:
+        m = r["ms_per_step"]
+        lines.append(f"| {r['scenario']} | {m['total']:.2f} | {m['sumo']:.2f} | "
+                     f"{m['acting']:.2f} | {m['update']:.2f} | {m['observation_reward']:.2f} | "
+                     f"{m['signal_commands']:.2f} | {m['other']:.2f} |")
+    return lines
 
 
 def atsc_scaling_markdown(grid: dict | None) -> list[str]:
@@ -382,6 +406,7 @@ def main() -> None:
     for static in (False, True):
         key = "atsc_target_static" if static else "atsc_target"
         res[key] = None if args.no_atsc or args.quick else run_atsc_target(static)
+    res["atsc_breakdown"] = None if args.no_atsc or args.quick else run_atsc_breakdown()
     res["atsc_scaling"] = None if args.no_atsc or args.quick else run_atsc_scaling()
     res["before_after"] = (json.loads(before_after.read_text()) if before_after.is_file()
                            else None)
