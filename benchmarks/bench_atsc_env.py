@@ -287,23 +287,23 @@ def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> di
     copy = trainer.env._copies.copies[0]
     spent = dict.fromkeys(BREAKDOWN_PARTS, 0.0)
     originals = []
-    for key, where in BREAKDOWN_PARTS.items():
-        owner, attr = where(trainer, copy)
-        real = getattr(owner, attr)
-        originals.append((owner, attr, real, attr in vars(owner)))
-
-        def timed(*args, _real=real, _key=key, **kwargs):
-            t = time.perf_counter()
-            try:
-                return _real(*args, **kwargs)
-            finally:
-                spent[_key] += time.perf_counter() - t
-
-        setattr(owner, attr, timed)
     iters = trainer.env.spec.episode_steps // cfg.a2c.batch_size  # one episode
     steps = iters * cfg.a2c.batch_size
     rows = []
     try:
+        for key, where in BREAKDOWN_PARTS.items():
+            owner, attr = where(trainer, copy)
+            real = getattr(owner, attr)
+            originals.append((owner, attr, real, attr in vars(owner)))
+
+            def timed(*args, _real=real, _key=key, **kwargs):
+                t = time.perf_counter()
+                try:
+                    return _real(*args, **kwargs)
+                finally:
+                    spent[_key] += time.perf_counter() - t
+
+            setattr(owner, attr, timed)
         for episode in range(episodes + 1):
             spent.update(dict.fromkeys(spent, 0.0))
             t0 = time.perf_counter()
