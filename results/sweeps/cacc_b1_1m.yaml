@@ -1,8 +1,8 @@
 # The paper's own batch: B = 1 env copy, 1M control steps (16,667 updates of T = 60), seed 0,
 # every learned method, compiled, test episodes off, 50 held-out evaluation seeds. A diagnostic
-# beside Table 1 (which trains at B = 8): one or two seeds per method rank nothing. As committed every
-# point ran, in parts: NeurComm and ImagComm on both scenarios in the fifth and sixth sessions,
-# the other four on Catch-up in the sixth and on Slow-down in the seventh
+# beside Table 1 (which trains at B = 8): one or two seeds per method rank nothing. As committed
+# every point ran, in parts: NeurComm and ImagComm on both scenarios in the fifth and sixth
+# sessions, the other four on Catch-up in the sixth and on Slow-down in the seventh
 # (`--scenarios cacc_slowdown`; finished runs are skipped); Catch-up also at seed 1 in the
 # seventh (`--scenarios cacc_catchup --seeds 1`).
 root: runs/b1
