@@ -85,33 +85,61 @@ def sumo_alone(scenario: str, seconds: int, detector_file: bool = False) -> dict
     return {"wall_s": wall, "control_steps_per_s": steps / wall, "detector_bytes": size}
 
 
-class SumoStepTimer:
+class CallTimer:
+    """Wall seconds spent inside chosen callables, by name (``spent``).
+
+    :meth:`wrap` replaces ``owner.attr`` by a timed wrapper until :meth:`restore`, which puts a
+    class attribute back (libsumo's ``simulation.step``) and removes an instance attribute so
+    that the method of the class shows again.
+    """
+
+    def __init__(self) -> None:
+        self.spent: dict[str, float] = {}
+        self._originals: list[tuple[object, str, Callable, bool]] = []
+
+    def wrap(self, key: str, owner: object, attr: str) -> None:
+        real = getattr(owner, attr)
+        self._originals.append((owner, attr, real, attr in vars(owner)))
+        self.spent[key] = 0.0
+
+        def timed(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return real(*args, **kwargs)
+            finally:
+                self.spent[key] += time.perf_counter() - t
+
+        setattr(owner, attr, timed)
+
+    def reset(self) -> None:
+        self.spent = dict.fromkeys(self.spent, 0.0)
+
+    def restore(self) -> None:
+        for owner, attr, real, own in reversed(self._originals):
+            if own:
+                setattr(owner, attr, real)
+            else:
+                delattr(owner, attr)
+        self._originals = []
+
+
+class SumoStepTimer(CallTimer):
     """Accumulates the wall time spent inside SUMO's ``simulation.step`` of an in-process
-    (libsumo, B = 1) environment; a no-op for worker or TraCI copies."""
+    (libsumo, B = 1) environment (``seconds``); a no-op for worker or TraCI copies."""
 
     def __init__(self, env):
+        super().__init__()
         copies = getattr(env._copies, "copies", None)
-        self.seconds, self._sim, self._real = 0.0, None, None
         if copies and copies[0].handle.backend == "libsumo" and copies[0].handle.api:
-            self._sim = copies[0].handle.api.simulation
-            self._real = self._sim.step
-
-            def timed_step(*args):
-                t = time.perf_counter()
-                try:
-                    return self._real(*args)
-                finally:
-                    self.seconds += time.perf_counter() - t
-
-            self._sim.step = timed_step
+            self.wrap("sumo", copies[0].handle.api.simulation, "step")
 
     @property
     def active(self) -> bool:
-        return self._sim is not None
+        return "sumo" in self.spent
 
-    def restore(self) -> None:
-        if self._sim is not None:
-            self._sim.step = self._real
+    @property
+    def seconds(self) -> float:
+        return self.spent.get("sumo", 0.0)
 
 
 def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
@@ -198,7 +226,7 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
         warmup = time.perf_counter() - t0
         for _ in range(timed_episodes):
             extra = before_each() if before_each else {}
-            timer.seconds = 0.0
+            timer.reset()
             t0 = time.perf_counter()
             for _ in range(iters):
                 trainer.iteration()
@@ -285,41 +313,25 @@ def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> di
                                                 "compile": compiled})
     trainer = Trainer(cfg)
     copy = trainer.env._copies.copies[0]
-    spent = dict.fromkeys(BREAKDOWN_PARTS, 0.0)
-    originals = []
+    timer = CallTimer()
     iters = trainer.env.spec.episode_steps // cfg.a2c.batch_size  # one episode
     steps = iters * cfg.a2c.batch_size
     rows = []
     try:
         for key, where in BREAKDOWN_PARTS.items():
-            owner, attr = where(trainer, copy)
-            real = getattr(owner, attr)
-            originals.append((owner, attr, real, attr in vars(owner)))
-
-            def timed(*args, _real=real, _key=key, **kwargs):
-                t = time.perf_counter()
-                try:
-                    return _real(*args, **kwargs)
-                finally:
-                    spent[_key] += time.perf_counter() - t
-
-            setattr(owner, attr, timed)
+            timer.wrap(key, *where(trainer, copy))
         for episode in range(episodes + 1):
-            spent.update(dict.fromkeys(spent, 0.0))
+            timer.reset()
             t0 = time.perf_counter()
             for _ in range(iters):
                 trainer.iteration()
             wall = time.perf_counter() - t0
             if episode:  # the first episode warms up (and compiles)
-                ms = {k: 1e3 * v / steps for k, v in spent.items()}
+                ms = {k: 1e3 * v / steps for k, v in timer.spent.items()}
                 rows.append({"total": 1e3 * wall / steps, **ms,
                              "other": 1e3 * wall / steps - sum(ms.values())})
     finally:
-        for owner, attr, real, own in originals:
-            if own:
-                setattr(owner, attr, real)
-            else:  # a bound method: drop the instance attribute, the class's shows again
-                delattr(owner, attr)
+        timer.restore()
         trainer.close()
     median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     return {"scenario": scenario, "compiled": compiled, "steps_per_episode": steps,
