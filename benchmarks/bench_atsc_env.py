@@ -32,6 +32,7 @@ Usage::
     python benchmarks/bench_atsc_env.py --target --from-run runs/repro/atsc_grid/commnet/seed0
     python benchmarks/bench_atsc_env.py --target --static-signals  # on the floor's own traffic
     python benchmarks/bench_atsc_env.py --breakdown        # training's time per step by part
+    python benchmarks/bench_atsc_env.py --allocator-pairs /usr/lib/x86_64-linux-gnu/libjemalloc.so.2
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -39,10 +40,12 @@ Prints a table and writes ``benchmarks/results/atsc_env.json``.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -59,8 +62,24 @@ from netmarl.envs.atsc.sim import sumo_binary
 RESULTS = Path(__file__).parent / "results" / "atsc_env.json"
 
 
-def sumo_alone(scenario: str, seconds: int, detector_file: bool = False) -> dict:
-    """Run the ``sumo`` binary alone under static programs; returns wall time and steps/s."""
+def preload() -> str | None:
+    """The allocator (or other library) preloaded into this process and its children, if any:
+    ``LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2`` speeds SUMO up (analysis.md)."""
+    return os.environ.get("LD_PRELOAD") or None
+
+
+def child_env(lib: str | None) -> dict[str, str]:
+    """This process's environment with ``LD_PRELOAD`` set to ``lib`` (None: removed)."""
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    return env | ({"LD_PRELOAD": lib} if lib else {})
+
+
+def sumo_alone(scenario: str, seconds: int, detector_file: bool = False,
+               stock: bool = False, env: dict[str, str] | None = None) -> dict:
+    """Run the ``sumo`` binary alone under static programs; returns wall time and steps/s.
+
+    The binary gets ``env`` (default: this process's, ``LD_PRELOAD`` included); ``stock``: run
+    it without ``LD_PRELOAD`` (glibc's allocator), the floor as shipped."""
     cfg = ATSCConfig(scenario=scenario, **SCENARIO_DEFAULTS[scenario])
     _, files, routes, _ = scenario_parts(cfg)
     with tempfile.TemporaryDirectory() as tmp:
@@ -78,7 +97,8 @@ def sumo_alone(scenario: str, seconds: int, detector_file: bool = False) -> dict
                 Path(add).write_text(text.replace('file="NUL"', f'file="{out_file}"'))
             cmd += ["-a", add]
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        env = child_env(None) if stock else env
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
         wall = time.perf_counter() - t0
         size = out_file.stat().st_size if out_file.exists() else 0
     steps = seconds / cfg.delta_time
@@ -306,7 +326,9 @@ def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> di
     part: SUMO's ``simulation.step``, acting (with the bootstrap values), the update,
     observation and reward, the signal commands, and ``other`` (the rollout loop and the
     environment's own bookkeeping). Timed wrappers over ``episodes`` whole episodes after a
-    warm-up episode; the policy's own traffic, so SUMO's part moves with training."""
+    warm-up episode; the policy's own traffic, so SUMO's part moves with training.
+    ``params_sha256``: a digest of the trained parameters at the end, equal between two runs
+    exactly when their trajectories were (fixed seeds, one thread)."""
     from netmarl.train import Trainer, resolve_config
 
     cfg = resolve_config(scenario, "neurcomm", {"num_envs": 1, "env.in_process": True,
@@ -330,17 +352,20 @@ def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> di
                 ms = {k: 1e3 * v / steps for k, v in timer.spent.items()}
                 rows.append({"total": 1e3 * wall / steps, **ms,
                              "other": 1e3 * wall / steps - sum(ms.values())})
+        digest = hashlib.sha256(b"".join(p.detach().numpy().tobytes()
+                                         for p in trainer.policy.parameters())).hexdigest()
     finally:
         timer.restore()
         trainer.close()
     median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     return {"scenario": scenario, "compiled": compiled, "steps_per_episode": steps,
-            "ms_per_step": median, "episodes": rows}
+            "ms_per_step": median, "episodes": rows, "params_sha256": digest[:16]}
 
 
-def write_breakdown(out: Path, episodes: int) -> None:
-    """:func:`breakdown_run` for both scenarios, printed as a table and written to ``out``."""
-    rows = [breakdown_run(scenario, episodes) for scenario in ("atsc_grid", "atsc_monaco")]
+def write_breakdown(out: Path, episodes: int,
+                    scenarios: tuple[str, ...] = ("atsc_grid", "atsc_monaco")) -> None:
+    """:func:`breakdown_run` for ``scenarios``, printed as a table and written to ``out``."""
+    rows = [breakdown_run(scenario, episodes) for scenario in scenarios]
     keys = list(rows[0]["ms_per_step"])
     print("ms per control step, compiled NeurComm training, B = 1, libsumo in-process "
           f"(median of {episodes} episodes)")
@@ -350,26 +375,80 @@ def write_breakdown(out: Path, episodes: int) -> None:
     out.write_text(json.dumps({
         "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "sumo_version": sumo_version(), "cpus": os.cpu_count(), "machine": platform.platform(),
-        "rows": rows}, indent=2) + "\n")
+        "preload": preload(), "rows": rows}, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+def allocator_pairs(lib: str, out: Path, reps: int = 3) -> None:
+    """The floor (the ``sumo`` binary alone) and the compiled B = 1 training breakdown with and
+    without ``LD_PRELOAD=lib``, alternating in fresh processes (the order flips every pair), for
+    both scenarios. Per pair: stock time over preloaded time for the floor, SUMO's stepping
+    inside training and training's whole step, and whether the trained parameters came out the
+    same (the allocator must not change a trajectory)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(reps):
+            for scenario in ("atsc_grid", "atsc_monaco"):
+                res = {}
+                for lib_or_none in ((None, lib) if rep % 2 == 0 else (lib, None)):
+                    env = child_env(lib_or_none)
+                    floor = sumo_alone(scenario.removeprefix("atsc_"), 3600, env=env)
+                    part = Path(tmp) / "breakdown.json"
+                    subprocess.run([sys.executable, __file__, "--breakdown", "--reps", "2",
+                                    "--scenario", scenario, "--out", str(part)], check=True,
+                                   env=env, stdout=subprocess.DEVNULL)
+                    bd = json.loads(part.read_text())["rows"][0]
+                    res["preloaded" if lib_or_none else "stock"] = {
+                        "floor_wall_s": floor["wall_s"], "ms_per_step": bd["ms_per_step"],
+                        "params_sha256": bd["params_sha256"]}
+                st, pre = res["stock"], res["preloaded"]
+                ms_st, ms_pre = st["ms_per_step"], pre["ms_per_step"]
+                row = {"scenario": scenario, "pair": rep, **res,
+                       "floor_speedup": st["floor_wall_s"] / pre["floor_wall_s"],
+                       "sumo_step_speedup": ms_st["sumo"] / ms_pre["sumo"],
+                       "train_speedup": ms_st["total"] / ms_pre["total"],
+                       "same_params": st["params_sha256"] == pre["params_sha256"]}
+                rows.append(row)
+                print(f"{scenario:12s} pair {rep}: stock / preloaded time: floor "
+                      f"{row['floor_speedup']:.2f}x, SUMO in training "
+                      f"{row['sumo_step_speedup']:.2f}x, training step "
+                      f"{row['train_speedup']:.2f}x ({ms_st['total']:.2f} -> "
+                      f"{ms_pre['total']:.2f} ms); same parameters: {row['same_params']}",
+                      flush=True)
+    summary = {f"{s}_{k}_median": float(np.median([r[k] for r in rows if r["scenario"] == s]))
+               for s in ("atsc_grid", "atsc_monaco")
+               for k in ("floor_speedup", "sumo_step_speedup", "train_speedup")}
+    out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                               "sumo_version": sumo_version(), "cpus": os.cpu_count(),
+                               "preloaded": lib, **summary, "rows": rows}, indent=2) + "\n")
+    print(json.dumps(summary, indent=1))
     print(f"wrote {out}")
 
 
 def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
-               reps: int = 3) -> None:
+               reps: int = 3, compiled_only: bool = False) -> None:
     """Training time over the static-program floor: fresh NeurComm eager and compiled, or
     (``from_runs``) each named run continued, compiled; ``static_signals``: the fresh NeurComm
     cases on the floor's own traffic (see train_run). Per case, ``reps`` timed training episodes,
     each right after its own floor run (SUMO's wall time on this machine drifts by 10-30 %
-    between runs minutes apart); the ratios are per pair, reported as median and range."""
+    between runs minutes apart); the ratios are per pair, reported as median and range.
+    ``compiled_only``: skip the eager cases. Under ``LD_PRELOAD`` (see :func:`preload`) each
+    pair also runs the stock floor, and the rows carry ``vs_stock_floor`` beside ``vs_floor``
+    (the floor with the same library preloaded)."""
     from netmarl.runs import RunDir
 
     # the scenario from each run's config (train_run loads its checkpoint)
     cases = ([(RunDir(r).read_config()["scenario"], True, r) for r in from_runs] if from_runs else
-             [(s, c, None) for s in ("atsc_grid", "atsc_monaco") for c in (False, True)])
+             [(s, c, None) for s in ("atsc_grid", "atsc_monaco")
+              for c in ((True,) if compiled_only else (False, True))])
     rows = []
     for scenario, compiled, from_run in cases:
         def floor(key: str = scenario.removeprefix("atsc_")) -> dict:
-            return {"floor_steps_per_s": sumo_alone(key, 3600)["control_steps_per_s"]}
+            f = {"floor_steps_per_s": sumo_alone(key, 3600)["control_steps_per_s"]}
+            if preload():
+                f["stock_floor_steps_per_s"] = sumo_alone(key, 3600, stock=True)[
+                    "control_steps_per_s"]
+            return f
 
         train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled, from_run=from_run,
                           static_signals=static_signals, timed_episodes=reps, before_each=floor)
@@ -387,16 +466,25 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
                "vs_own_traffic": float(np.median(vs_own)),
                "vs_own_traffic_range": [min(vs_own), max(vs_own)],
                "train": train}
+        if preload():
+            vs_stock = [e["stock_floor_steps_per_s"] / e["train_steps_per_s"]
+                        for e in train["episodes"]]
+            row.update(vs_stock_floor=float(np.median(vs_stock)),
+                       vs_stock_floor_range=[min(vs_stock), max(vs_stock)])
         mode = "compiled" if compiled else "eager"
         print(f"{from_run or scenario:12s} {mode:8s} floor {row['floor_steps_per_s']:6.1f} "
               f"steps/s, training {row['train_steps_per_s']:6.1f}: {row['vs_floor']:.2f}x the "
               f"floor's time ({min(vs_floor):.2f}-{max(vs_floor):.2f}), "
               f"{row['vs_own_traffic']:.2f}x SUMO's own stepping "
               f"({min(vs_own):.2f}-{max(vs_own):.2f}); medians of {reps}", flush=True)
+        if preload():
+            print(f"{'':21s} with {preload()}: {row['vs_stock_floor']:.2f}x the stock floor's "
+                  f"time ({min(vs_stock):.2f}-{max(vs_stock):.2f})", flush=True)
         rows.append(row)
     out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                "sumo_version": sumo_version(), "cpus": os.cpu_count(),
                                "reps": reps, "load_1min_at_end": os.getloadavg()[0],
+                               "preload": preload(),
                                "rows": rows}, indent=2) + "\n")
     print(f"wrote {out}")
 
@@ -430,6 +518,18 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=3,
                         help="with --target: timed training episodes per case, each after its "
                         "own floor run; with --breakdown: timed episodes (default 3)")
+    parser.add_argument("--scenario", choices=("atsc_grid", "atsc_monaco"), default=None,
+                        help="with --breakdown: this scenario only (default both)")
+    parser.add_argument("--allocator-pairs", metavar="LIB", default=None,
+                        help="only the floor and --breakdown with and without LD_PRELOAD=LIB "
+                        "(for example /usr/lib/x86_64-linux-gnu/libjemalloc.so.2), --reps "
+                        "alternating pairs per scenario, to atsc_allocator.json")
+    parser.add_argument("--compiled-only", action="store_true",
+                        help="with --target: skip the eager training cases")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="with --target, --breakdown or --allocator-pairs: write the JSON "
+                        "here instead of "
+                        "benchmarks/results/")
     args = parser.parse_args()
     if args.reps < 1:
         parser.error(f"--reps must be at least 1, got {args.reps}")
@@ -438,10 +538,20 @@ def main() -> None:
             parser.error("--static-signals measures fresh NeurComm; drop --from-run")
         name = ("atsc_target_trained.json" if args.from_run else
                 "atsc_target_static.json" if args.static_signals else "atsc_target.json")
-        target_run(RESULTS.with_name(name), args.from_run, args.static_signals, args.reps)
+        target_run(args.out or RESULTS.with_name(name), args.from_run, args.static_signals,
+                   args.reps, args.compiled_only)
+        return
+    if args.allocator_pairs:
+        if not Path(args.allocator_pairs).is_file():
+            parser.error(f"--allocator-pairs: no such library: {args.allocator_pairs}")
+        allocator_pairs(args.allocator_pairs,
+                        args.out or RESULTS.with_name("atsc_allocator.json"), args.reps)
         return
     if args.breakdown:
-        write_breakdown(RESULTS.with_name("atsc_breakdown.json"), episodes=args.reps)
+        write_breakdown(args.out or RESULTS.with_name("atsc_breakdown.json"),
+                        episodes=args.reps,
+                        scenarios=(args.scenario,) if args.scenario else ("atsc_grid",
+                                                                           "atsc_monaco"))
         return
     if args.grid_scaling:
         res = grid_scaling((3, 5, 7, 10), 600)

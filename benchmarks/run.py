@@ -1,7 +1,7 @@
 """Run the benchmark suite and write ``benchmarks/results/*.json`` and ``BENCHMARKS.md``.
 
-``make bench-quick`` (a few minutes) or ``make bench`` (full, about an hour). The SUMO part runs
-``benchmarks/bench_atsc_env.py`` in a subprocess; the training part is
+``make bench-quick`` (a few minutes) or ``make bench`` (full, about an hour and a quarter). The
+SUMO part runs ``benchmarks/bench_atsc_env.py`` in a subprocess; the training part is
 ``benchmarks/bench_training.py``.
 """
 
@@ -65,6 +65,20 @@ def run_atsc_target(static_signals: bool) -> dict | None:
     flags = ["--target", "--reps", "3"] + (["--static-signals"] if static_signals else [])
     name = "atsc_target_static.json" if static_signals else "atsc_target.json"
     return run_atsc_script(flags, name, "ATSC target benchmark")
+
+
+#: the allocator that ``run_atsc_allocator`` compares with glibc's (Debian's ``libjemalloc2``)
+JEMALLOC = Path("/usr/lib/x86_64-linux-gnu/libjemalloc.so.2")
+
+
+def run_atsc_allocator() -> dict | None:
+    """The floor and the ATSC breakdown with and without jemalloc preloaded (two alternating
+    pairs per scenario), if the library is installed; None otherwise."""
+    if not JEMALLOC.is_file():
+        print(f"ATSC allocator pairs skipped: {JEMALLOC} not installed (apt install libjemalloc2)")
+        return None
+    return run_atsc_script(["--allocator-pairs", str(JEMALLOC), "--reps", "2"],
+                           "atsc_allocator.json", "ATSC allocator pairs")
 
 
 def run_atsc_breakdown() -> dict | None:
@@ -140,6 +154,7 @@ def markdown(res: dict) -> str:
         lines += [f"| `{o['op']}` | {o['share']:.0%} | {o['calls']:,} | {o['us_per_call']:.1f} |"
                   for o in ops]
     lines += atsc_breakdown_markdown(res.get("atsc_breakdown"))
+    lines += atsc_allocator_markdown(res.get("atsc_allocator"))
     lines += ["", f"Peak RSS of the training benchmark process: {tr['peak_rss_mb']:.0f} MB.", "",
               "## Scaling in the number of agents (CACC, NeurComm)", "",
               "| B | N | env steps/s | us per env step | us per agent-step |",
@@ -277,6 +292,25 @@ def atsc_breakdown_markdown(bd: dict | None) -> list[str]:
     return lines
 
 
+def atsc_allocator_markdown(al: dict | None) -> list[str]:
+    """The allocator pairs (``bench_atsc_env.py --allocator-pairs``), if measured."""
+    if not al:
+        return []
+    lines = ["", f"The same with `LD_PRELOAD={al['preloaded']}` against glibc's allocator "
+             f"(fresh processes, alternating, {al['date']}): stock time over preloaded time per "
+             "pair, and whether both trained the same parameters:", "",
+             "| scenario | pair | floor (`sumo` alone) | SUMO in training | training step | "
+             "training ms per step, stock -> preloaded | same parameters |",
+             "|---|---|---|---|---|---|---|"]
+    for r in al["rows"]:
+        lines.append(f"| {r['scenario']} | {r['pair']} | {r['floor_speedup']:.2f}x | "
+                     f"{r['sumo_step_speedup']:.2f}x | {r['train_speedup']:.2f}x | "
+                     f"{r['stock']['ms_per_step']['total']:.2f} -> "
+                     f"{r['preloaded']['ms_per_step']['total']:.2f} | "
+                     f"{'yes' if r['same_params'] else 'no'} |")
+    return lines
+
+
 def atsc_scaling_markdown(grid: dict | None) -> list[str]:
     if not grid:
         return []
@@ -380,7 +414,7 @@ def atsc_markdown(atsc: dict) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description="netmarl benchmark suite")
     parser.add_argument("--quick", action="store_true",
-                        help="a few minutes instead of about an hour")
+                        help="a few minutes instead of about an hour and a quarter")
     parser.add_argument("--no-atsc", action="store_true", help="skip the SUMO benchmarks")
     parser.add_argument("--render", metavar="JSON", help="only rewrite BENCHMARKS.md and "
                         "scaling.png from a saved suite result (with the current "
@@ -407,6 +441,7 @@ def main() -> None:
         key = "atsc_target_static" if static else "atsc_target"
         res[key] = None if args.no_atsc or args.quick else run_atsc_target(static)
     res["atsc_breakdown"] = None if args.no_atsc or args.quick else run_atsc_breakdown()
+    res["atsc_allocator"] = None if args.no_atsc or args.quick else run_atsc_allocator()
     res["atsc_scaling"] = None if args.no_atsc or args.quick else run_atsc_scaling()
     res["before_after"] = (json.loads(before_after.read_text()) if before_after.is_file()
                            else None)
