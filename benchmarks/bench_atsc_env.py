@@ -20,7 +20,10 @@ the in-process libsumo B = 1 case also with ``compile``; there it reports the sh
 own stepping in the training time. ``--grid-scaling`` instead measures the cost per
 agent-step of the environment and of NeurComm training on 3x3, 5x5, 7x7 and 10x10 grids;
 ``--breakdown`` splits compiled B = 1 training's time per control step into SUMO, acting, the
-update, observation and reward, signal commands and the rest (timed wrappers).
+update, observation and reward, signal commands and the rest (timed wrappers);
+``--allocator-pairs LIB`` repeats the floor and the breakdown with and without
+``LD_PRELOAD=LIB`` in fresh processes, alternating. Under ``LD_PRELOAD`` the target's pairs also
+time the stock floor (the ``sumo`` binary without it).
 
 Usage::
 
@@ -31,6 +34,8 @@ Usage::
     python benchmarks/bench_atsc_env.py --target           # the floor against B = 1 training
     python benchmarks/bench_atsc_env.py --target --from-run runs/repro/atsc_grid/commnet/seed0
     python benchmarks/bench_atsc_env.py --target --static-signals  # on the floor's own traffic
+    LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 \
+        python benchmarks/bench_atsc_env.py --target --compiled-only --out /tmp/target.json
     python benchmarks/bench_atsc_env.py --breakdown        # training's time per step by part
     python benchmarks/bench_atsc_env.py --allocator-pairs /usr/lib/x86_64-linux-gnu/libjemalloc.so.2
 
