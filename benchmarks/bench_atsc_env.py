@@ -80,11 +80,11 @@ def child_env(lib: str | None) -> dict[str, str]:
 
 
 def sumo_alone(scenario: str, seconds: int, detector_file: bool = False,
-               stock: bool = False, env: dict[str, str] | None = None) -> dict:
+               env: dict[str, str] | None = None) -> dict:
     """Run the ``sumo`` binary alone under static programs; returns wall time and steps/s.
 
-    The binary gets ``env`` (default: this process's, ``LD_PRELOAD`` included); ``stock``: run
-    it without ``LD_PRELOAD`` (glibc's allocator), the floor as shipped."""
+    The binary gets ``env`` (default: this process's, ``LD_PRELOAD`` included; the stock floor,
+    glibc's allocator, is ``env=child_env(None)``)."""
     cfg = ATSCConfig(scenario=scenario, **SCENARIO_DEFAULTS[scenario])
     _, files, routes, _ = scenario_parts(cfg)
     with tempfile.TemporaryDirectory() as tmp:
@@ -102,7 +102,6 @@ def sumo_alone(scenario: str, seconds: int, detector_file: bool = False,
                 Path(add).write_text(text.replace('file="NUL"', f'file="{out_file}"'))
             cmd += ["-a", add]
         t0 = time.perf_counter()
-        env = child_env(None) if stock else env
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
         wall = time.perf_counter() - t0
         size = out_file.stat().st_size if out_file.exists() else 0
@@ -451,7 +450,7 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
         def floor(key: str = scenario.removeprefix("atsc_")) -> dict:
             f = {"floor_steps_per_s": sumo_alone(key, 3600)["control_steps_per_s"]}
             if preload():
-                f["stock_floor_steps_per_s"] = sumo_alone(key, 3600, stock=True)[
+                f["stock_floor_steps_per_s"] = sumo_alone(key, 3600, env=child_env(None))[
                     "control_steps_per_s"]
             return f
 
@@ -522,7 +521,8 @@ def main() -> None:
                         "commands, other), both scenarios, to atsc_breakdown.json")
     parser.add_argument("--reps", type=int, default=3,
                         help="with --target: timed training episodes per case, each after its "
-                        "own floor run; with --breakdown: timed episodes (default 3)")
+                        "own floor run; with --breakdown: timed episodes; with "
+                        "--allocator-pairs: pairs per scenario (default 3)")
     parser.add_argument("--scenario", choices=("atsc_grid", "atsc_monaco"), default=None,
                         help="with --breakdown: this scenario only (default both)")
     parser.add_argument("--allocator-pairs", metavar="LIB", default=None,
@@ -533,8 +533,7 @@ def main() -> None:
                         help="with --target: skip the eager training cases")
     parser.add_argument("--out", type=Path, default=None,
                         help="with --target, --breakdown or --allocator-pairs: write the JSON "
-                        "here instead of "
-                        "benchmarks/results/")
+                        "here instead of benchmarks/results/")
     args = parser.parse_args()
     if args.reps < 1:
         parser.error(f"--reps must be at least 1, got {args.reps}")
