@@ -3,8 +3,9 @@
 # beside Table 1 (which trains at B = 8): one or two seeds per method rank nothing. As committed
 # every point ran, in parts: NeurComm and ImagComm on both scenarios in the fifth and sixth
 # sessions, the other four on Catch-up in the sixth and on Slow-down in the seventh
-# (`--scenarios cacc_slowdown`; finished runs are skipped); Catch-up also at seed 1 in the
-# seventh (`--scenarios cacc_catchup --seeds 1`).
+# (`--scenarios cacc_slowdown`; finished runs are skipped); seed 1 on Catch-up in the seventh
+# (`--scenarios cacc_catchup --seeds 1`) and on Slow-down in the eighth (`--scenarios
+# cacc_slowdown --seeds 1`).
 root: runs/b1
 scenarios: [cacc_catchup, cacc_slowdown]
 algos: [ia2c, neurcomm, commnet, dial, imagcomm, neurcomm_2hop]
