@@ -35,7 +35,7 @@ Usage::
     python benchmarks/bench_atsc_env.py --target --from-run runs/repro/atsc_grid/commnet/seed0
     python benchmarks/bench_atsc_env.py --target --static-signals  # on the floor's own traffic
     LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 \
-        python benchmarks/bench_atsc_env.py --target --compiled-only --out /tmp/target.json
+        python benchmarks/bench_atsc_env.py --target --compiled-only --out jemalloc_target.json
     python benchmarks/bench_atsc_env.py --breakdown        # training's time per step by part
     python benchmarks/bench_atsc_env.py --allocator-pairs /usr/lib/x86_64-linux-gnu/libjemalloc.so.2
 
