@@ -65,6 +65,8 @@ from netmarl.envs.atsc.grid import sumo_version
 from netmarl.envs.atsc.sim import sumo_binary
 
 RESULTS = Path(__file__).parent / "results" / "atsc_env.json"
+#: the two SUMO scenarios every measurement here covers
+SCENARIOS = ("atsc_grid", "atsc_monaco")
 
 
 def preload() -> str | None:
@@ -367,7 +369,7 @@ def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> di
 
 
 def write_breakdown(out: Path, episodes: int,
-                    scenarios: tuple[str, ...] = ("atsc_grid", "atsc_monaco")) -> None:
+                    scenarios: tuple[str, ...] = SCENARIOS) -> None:
     """:func:`breakdown_run` for ``scenarios``, printed as a table and written to ``out``."""
     rows = [breakdown_run(scenario, episodes) for scenario in scenarios]
     keys = list(rows[0]["ms_per_step"])
@@ -392,7 +394,7 @@ def allocator_pairs(lib: str, out: Path, reps: int = 3) -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(reps):
-            for scenario in ("atsc_grid", "atsc_monaco"):
+            for scenario in SCENARIOS:
                 res = {}
                 for lib_or_none in ((None, lib) if rep % 2 == 0 else (lib, None)):
                     env = child_env(lib_or_none)
@@ -420,7 +422,7 @@ def allocator_pairs(lib: str, out: Path, reps: int = 3) -> None:
                       f"{ms_pre['total']:.2f} ms); same parameters: {row['same_params']}",
                       flush=True)
     summary = {f"{s}_{k}_median": float(np.median([r[k] for r in rows if r["scenario"] == s]))
-               for s in ("atsc_grid", "atsc_monaco")
+               for s in SCENARIOS
                for k in ("floor_speedup", "sumo_step_speedup", "train_speedup")}
     out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                "sumo_version": sumo_version(), "cpus": os.cpu_count(),
@@ -443,7 +445,7 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
 
     # the scenario from each run's config (train_run loads its checkpoint)
     cases = ([(RunDir(r).read_config()["scenario"], True, r) for r in from_runs] if from_runs else
-             [(s, c, None) for s in ("atsc_grid", "atsc_monaco")
+             [(s, c, None) for s in SCENARIOS
               for c in ((True,) if compiled_only else (False, True))])
     rows = []
     for scenario, compiled, from_run in cases:
@@ -523,7 +525,7 @@ def main() -> None:
                         help="with --target: timed training episodes per case, each after its "
                         "own floor run; with --breakdown: timed episodes; with "
                         "--allocator-pairs: pairs per scenario (default 3)")
-    parser.add_argument("--scenario", choices=("atsc_grid", "atsc_monaco"), default=None,
+    parser.add_argument("--scenario", choices=SCENARIOS, default=None,
                         help="with --breakdown: this scenario only (default both)")
     parser.add_argument("--allocator-pairs", metavar="LIB", default=None,
                         help="only the floor and --breakdown with and without LD_PRELOAD=LIB "
@@ -554,8 +556,7 @@ def main() -> None:
     if args.breakdown:
         write_breakdown(args.out or RESULTS.with_name("atsc_breakdown.json"),
                         episodes=args.reps,
-                        scenarios=(args.scenario,) if args.scenario else ("atsc_grid",
-                                                                           "atsc_monaco"))
+                        scenarios=(args.scenario,) if args.scenario else SCENARIOS)
         return
     if args.grid_scaling:
         res = grid_scaling((3, 5, 7, 10), 600)
@@ -566,7 +567,7 @@ def main() -> None:
         return
     seconds = 900 if args.short else 3600
     rows, floors = [], {}
-    for scenario in ("atsc_grid", "atsc_monaco"):
+    for scenario in SCENARIOS:
         key = scenario.removeprefix("atsc_")
         floors[scenario] = sumo_alone(key, seconds)
         if key == "grid":
