@@ -174,7 +174,7 @@ def test_monaco_graph_and_distances():
 
 def test_live_sumo_layout_equals_parsed(cache):
     """getControlledLanes of a running SUMO equals the layout parsed from the net file."""
-    for env in (grid(cache), monaco_env()):
+    for env in (grid(cache, in_process=True), monaco_env(in_process=True)):
         with env:
             env.reset(seed=1)
             api = env._copies.copies[0].handle.api
@@ -233,6 +233,43 @@ def test_workers_equal_single_runs_and_autoreset(cache):
             obs1, rew1 = run(env, 20, seed=seed)
         np.testing.assert_array_equal(rew1[:, 0], rew2[:, b])
         np.testing.assert_array_equal(obs1[:-1, 0], obs2[:-1, b])
+
+
+def test_default_b1_runs_libsumo_in_a_worker_and_traci_here(cache):
+    """libsumo goes to a worker process at B = 1 too (reproducibility); TraCI stays here."""
+    with grid(cache, episode_seconds=50) as env:
+        assert env._copies.__class__.__name__ == "WorkerPool"
+        assert env._copies.pids[0] != os.getpid()
+    with grid(cache, episode_seconds=50, backend="traci") as env:
+        assert env._copies.__class__.__name__ == "LocalCopies"
+
+
+def _monaco_two_episodes(churn: bool) -> np.ndarray:
+    """Obs [2 * 720, N, S] of two chained Monaco episodes under fixed random actions; with
+    ``churn``, this process allocates and frees buffers of random sizes around every step."""
+    rng, heap_rng, kept, obs = np.random.default_rng(0), np.random.default_rng(1), [], []
+    with make("atsc_monaco") as env:
+        sizes = np.asarray(env.spec.action_sizes)
+        env.reset(seed=100)
+        for _ in range(2 * env.spec.episode_steps):
+            if churn:
+                count = int(heap_rng.integers(1, 50))
+                kept.append([bytearray(int(n)) for n in heap_rng.integers(1, 5000, count)])
+                if len(kept) > 20:
+                    kept.pop(int(heap_rng.integers(0, len(kept))))
+            obs.append(env.step(rng.integers(0, sizes, (1, env.spec.n_agents)))[0][0])
+    return np.stack(obs)
+
+
+@pytest.mark.slow
+def test_monaco_trajectory_does_not_depend_on_this_process_heap():
+    """Same seed, same actions, a different heap history here: the same trajectory.
+
+    SUMO's results depend on its process's heap history; with libsumo in this process
+    (``in_process=True``) the two runs part in the second episode (seen at step 1064 of 1440
+    on this machine); the default worker process keeps SUMO's heap to itself."""
+    np.testing.assert_array_equal(_monaco_two_episodes(churn=False),
+                                  _monaco_two_episodes(churn=True))
 
 
 def test_records_in_test_mode(cache):
@@ -491,7 +528,7 @@ def test_killed_traci_sumo_names_worker_seed_and_sumo(cache):
 
 def _shown_first_step(fix):
     """Strings sent in the first step of a Monaco episode with every node on its last phase."""
-    with monaco_env(fix_reset_phase=fix, episode_seconds=50) as env:
+    with monaco_env(fix_reset_phase=fix, episode_seconds=50, in_process=True) as env:
         env.reset(seed=2)
         copy = env._copies.copies[0]
         tls = copy.handle.api.trafficlight

@@ -51,8 +51,13 @@ class ATSCConfig(StrictModel):
         work_dir: parent folder of the per-copy temporary folders (None: the system temp dir).
         detector_period: grid E2 aggregation period in s; longer than an episode so that the
             detectors never write an interval (their file is SUMO's null device anyway).
-        in_process: run a single copy inside this process (None: yes when ``num_envs == 1`` and
-            no other in-process libsumo simulation is open). B > 1 always uses worker processes.
+        in_process: run a single copy inside this process instead of a worker process. None:
+            only with TraCI at B = 1 (its SUMO is a server process of its own anyway). An
+            in-process libsumo saves the worker's round trip but is not reproducible: SUMO's
+            results depend on the history of the process's heap (Monaco trajectories with the
+            same seeds and actions part after one or two episodes when torch or Python allocate
+            differently), so the default keeps every libsumo in its own process. B > 1 always
+            uses worker processes.
         worker_timeout: seconds to wait for any worker reply before raising.
         sumo_args: extra command-line options passed to SUMO.
         default_seed: episode seed when ``reset()`` gets none (the reference's 12).

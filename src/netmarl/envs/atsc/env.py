@@ -19,7 +19,7 @@ from netmarl.envs.atsc.config import ATSCConfig
 from netmarl.envs.atsc.grid import GridGeometry, build_grid_network, grid_routes_xml
 from netmarl.envs.atsc.layout import Layout, grid_layout, monaco_layout
 from netmarl.envs.atsc.netfile import read_net
-from netmarl.envs.atsc.sim import CopyFiles, _Handle
+from netmarl.envs.atsc.sim import CopyFiles
 from netmarl.envs.atsc.workers import LocalCopies, WorkerPool
 from netmarl.envs.base import (BatchedEnv, EnvSpec, EnvStateError, check_actions,
                                ensure_steppable, resolve_seeds)
@@ -94,8 +94,8 @@ class ATSCEnv(BatchedEnv):
         kwargs = [dict(cfg=cfg, layout=lay, files=files, routes_xml=routes, copy_index=b,
                        record=record, folder_root=self._folder) for b in range(num_envs)]
         in_process = cfg.in_process
-        if in_process is None:
-            in_process = num_envs == 1 and not (cfg.backend == "libsumo" and _Handle.libsumo_busy())
+        if in_process is None:  # libsumo in-process is not reproducible (ATSCConfig.in_process)
+            in_process = num_envs == 1 and cfg.backend == "traci"
         if in_process and num_envs > 1:
             raise ValueError("in_process=True supports num_envs=1 only (libsumo runs one "
                              "simulation per process)")

@@ -102,10 +102,6 @@ class _Handle:
         self.backend, self.gui, self.err_file = backend, gui, err_file
         self.api: Any = None
 
-    @classmethod
-    def libsumo_busy(cls) -> bool:
-        return cls._libsumo_open
-
     def open(self, args: list[str]) -> None:
         """Start SUMO with ``args``, or load them into the running simulation."""
         if self.api is not None:

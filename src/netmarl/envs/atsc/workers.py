@@ -1,7 +1,8 @@
-"""Copies of a scenario behind one interface: in-process (B = 1) or one worker process each.
+"""Copies of a scenario behind one interface: in this process or one worker process each.
 
-libsumo holds one simulation per process, so B > 1 copies run in worker processes, each owning
-one :class:`~netmarl.envs.atsc.sim.SumoCopy`. A worker is a fresh interpreter started with
+libsumo holds one simulation per process, and its results depend on the process's heap history
+(``ATSCConfig.in_process``), so by default every copy runs in a worker process of its own, each
+owning one :class:`~netmarl.envs.atsc.sim.SumoCopy`. A worker is a fresh interpreter started with
 ``subprocess`` (``python -c "...worker_entry(fd)"``) and talks over a socket pair wrapped in a
 ``multiprocessing`` connection. Unlike ``multiprocessing``'s spawn, this never re-imports the
 user's main script, so scripts need no ``if __name__ == "__main__"`` guard, and unlike fork it
@@ -36,7 +37,7 @@ class WorkerError(RuntimeError):
 
 
 class LocalCopies:
-    """Copies run in this process (used for B = 1). ``kwargs_list[b]`` builds copy ``b``."""
+    """Copies run in this process (``in_process=True``). ``kwargs_list[b]`` builds copy ``b``."""
 
     def __init__(self, kwargs_list: Sequence[dict[str, Any]], timeout: float):
         self.copies = [SumoCopy(**kw) for kw in kwargs_list]
