@@ -23,7 +23,10 @@ agent-step of the environment and of NeurComm training on 3x3, 5x5, 7x7 and 10x1
 update, observation and reward, signal commands and the rest (timed wrappers);
 ``--allocator-pairs LIB`` repeats the floor and the breakdown with and without
 ``LD_PRELOAD=LIB`` in fresh processes, alternating. Under ``LD_PRELOAD`` the target's pairs also
-time the stock floor (the ``sumo`` binary without it).
+time the stock floor (the ``sumo`` binary without it). ``--process-pairs`` times compiled B = 1
+training with SUMO in a worker process (the environment's default, reproducible) against SUMO in
+this process (``in_process=True``), alternating in fresh processes. Every other B = 1 figure here
+runs SUMO in this process, as in every suite before the default changed.
 
 Usage::
 
@@ -38,6 +41,7 @@ Usage::
         python benchmarks/bench_atsc_env.py --target --compiled-only --out jemalloc_target.json
     python benchmarks/bench_atsc_env.py --breakdown        # training's time per step by part
     python benchmarks/bench_atsc_env.py --allocator-pairs /usr/lib/x86_64-linux-gnu/libjemalloc.so.2
+    python benchmarks/bench_atsc_env.py --process-pairs    # the worker's cost at B = 1
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -168,10 +172,12 @@ class SumoStepTimer(CallTimer):
         return self.spent.get("sumo", 0.0)
 
 
-def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
-    """Random actions over one episode; steps/s of the batched step loop (reset excluded)."""
+def env_run(scenario: str, seconds: int, num_envs: int, backend: str,
+            in_process: bool | None = None) -> dict:
+    """Random actions over one episode; steps/s of the batched step loop (reset excluded).
+    ``in_process``: the environment's option (None: its default, a worker for libsumo)."""
     env = make(scenario, num_envs=num_envs, backend=backend, episode_seconds=seconds,
-               autoreset=False)
+               autoreset=False, in_process=in_process)
     try:
         sizes = np.asarray(env.spec.action_sizes)
         rng = np.random.default_rng(0)
@@ -192,7 +198,8 @@ def env_run(scenario: str, seconds: int, num_envs: int, backend: str) -> dict:
 def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
               compiled: bool = False, from_run: str | None = None,
               static_signals: bool = False, timed_episodes: int = 1,
-              before_each: Callable[[], dict] | None = None) -> dict:
+              before_each: Callable[[], dict] | None = None,
+              in_process: bool | None = None) -> dict:
     """NeurComm training steps/s (env steps per wall second over whole iterations).
 
     The first episode is a warm-up (with ``compiled``, torch.compile builds its graphs there);
@@ -216,6 +223,9 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     traffic is then the floor's, so the wall time over the floor's is netmarl's own cost on
     equal traffic. Only the ``setRedYellowGreenState`` calls are missing (at most one per agent
     and half-step).
+
+    ``in_process``: the environment's option (None: its default, a worker process for libsumo;
+    ``sim_share`` and ``static_signals`` need True).
     """
     from netmarl.train import Trainer, resolve_config
 
@@ -225,6 +235,8 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
 
         _, cfg, steps, state, _ = load_run(Path(from_run))
         cfg = cfg.model_copy(update={"compile": compiled, "total_steps": steps + 10 ** 6})
+        if in_process is not None:
+            cfg = cfg.model_copy(update={"env": {**cfg.env, "in_process": in_process}})
         if cfg.scenario != scenario or cfg.num_envs != num_envs or cfg.env.get(
                 "episode_seconds", seconds) != seconds:
             raise ValueError(f"{from_run} is not a {scenario} run at B = {num_envs} with "
@@ -232,7 +244,8 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     else:
         cfg = resolve_config(scenario, "neurcomm", {"num_envs": num_envs, "env.backend": backend,
                                                     "env.episode_seconds": seconds,
-                                                    "compile": compiled})
+                                                    "compile": compiled,
+                                                    "env.in_process": in_process})
     trainer = Trainer(cfg)
     if state is not None:
         trainer.load_state_dict(state)
@@ -327,6 +340,13 @@ BREAKDOWN_PARTS: dict[str, Callable] = {
 }
 
 
+def params_digest(policy) -> str:
+    """First 16 hex digits of the SHA-256 of a policy's parameters (equal trajectories give equal
+    digests: fixed seeds, one thread)."""
+    return hashlib.sha256(b"".join(p.detach().numpy().tobytes()
+                                   for p in policy.parameters())).hexdigest()[:16]
+
+
 def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> dict:
     """Milliseconds per control step of NeurComm training at B = 1 (libsumo in-process), by
     part: SUMO's ``simulation.step``, acting (with the bootstrap values), the update,
@@ -358,14 +378,13 @@ def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> di
                 ms = {k: 1e3 * v / steps for k, v in timer.spent.items()}
                 rows.append({"total": 1e3 * wall / steps, **ms,
                              "other": 1e3 * wall / steps - sum(ms.values())})
-        digest = hashlib.sha256(b"".join(p.detach().numpy().tobytes()
-                                         for p in trainer.policy.parameters())).hexdigest()
+        digest = params_digest(trainer.policy)
     finally:
         timer.restore()
         trainer.close()
     median = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
     return {"scenario": scenario, "compiled": compiled, "steps_per_episode": steps,
-            "ms_per_step": median, "episodes": rows, "params_sha256": digest[:16]}
+            "ms_per_step": median, "episodes": rows, "params_sha256": digest}
 
 
 def write_breakdown(out: Path, episodes: int,
@@ -457,7 +476,8 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
             return f
 
         train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled, from_run=from_run,
-                          static_signals=static_signals, timed_episodes=reps, before_each=floor)
+                          static_signals=static_signals, timed_episodes=reps, before_each=floor,
+                          in_process=True)
         if "error" in train:
             raise RuntimeError(f"{scenario} training failed: {train['error']}")
         vs_floor = [e["floor_steps_per_s"] / e["train_steps_per_s"] for e in train["episodes"]]
@@ -495,6 +515,73 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
     print(f"wrote {out}")
 
 
+def process_run(scenario: str, in_process: bool, episodes: int = 2) -> dict:
+    """Compiled NeurComm training at B = 1 with SUMO in this process or in the default worker
+    process: ms per control step over ``episodes`` timed episodes after a warm-up episode, the
+    part spent in ``env.step`` (SUMO with the environment's own work, plus the worker's round
+    trip), and the trained parameters' digest."""
+    from netmarl.train import Trainer, resolve_config
+
+    cfg = resolve_config(scenario, "neurcomm", {"num_envs": 1, "env.in_process": in_process,
+                                                "compile": True})
+    trainer = Trainer(cfg)
+    timer = CallTimer()
+    iters = trainer.env.spec.episode_steps // cfg.a2c.batch_size
+    steps = iters * cfg.a2c.batch_size
+    rows = []
+    try:
+        timer.wrap("env_step", trainer.env, "step")
+        for episode in range(episodes + 1):
+            timer.reset()
+            t0 = time.perf_counter()
+            for _ in range(iters):
+                trainer.iteration()
+            if episode:  # the first episode warms up (and compiles)
+                rows.append({"total": 1e3 * (time.perf_counter() - t0) / steps,
+                             "env_step": 1e3 * timer.spent["env_step"] / steps})
+        digest = params_digest(trainer.policy)
+    finally:
+        timer.restore()
+        trainer.close()
+    return {"scenario": scenario, "in_process": in_process,
+            "ms_per_step": {k: float(np.median([r[k] for r in rows])) for k in rows[0]},
+            "episodes": rows, "params_sha256": digest}
+
+
+def process_pairs(out: Path, reps: int = 2) -> None:
+    """:func:`process_run` with SUMO in a worker (the default) and in this process, alternating in
+    fresh processes (the order flips every pair), both scenarios: what the reproducible default
+    costs. Per pair the worker's time over the in-process time and both parameter digests (the
+    in-process ones may differ between runs: ``ATSCConfig.in_process``)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(reps):
+            for scenario in SCENARIOS:
+                res = {}
+                for here in ((False, True) if rep % 2 == 0 else (True, False)):
+                    part = Path(tmp) / "run.json"
+                    subprocess.run([sys.executable, __file__, "--process-one", scenario,
+                                    "here" if here else "worker", "--out", str(part)],
+                                   check=True, stdout=subprocess.DEVNULL)
+                    res["in_process" if here else "worker"] = json.loads(part.read_text())
+                wk, ip = res["worker"]["ms_per_step"], res["in_process"]["ms_per_step"]
+                row = {"scenario": scenario, "pair": rep, **res,
+                       "worker_over_in_process": wk["total"] / ip["total"]}
+                rows.append(row)
+                print(f"{scenario:12s} pair {rep}: worker {wk['total']:.2f} ms/step (env.step "
+                      f"{wk['env_step']:.2f}), in this process {ip['total']:.2f} "
+                      f"({ip['env_step']:.2f}): {row['worker_over_in_process']:.2f}x; digests "
+                      f"{res['worker']['params_sha256']} / {res['in_process']['params_sha256']}",
+                      flush=True)
+    summary = {f"{s}_worker_over_in_process_median": float(np.median(
+        [r["worker_over_in_process"] for r in rows if r["scenario"] == s])) for s in SCENARIOS}
+    out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                               "sumo_version": sumo_version(), "cpus": os.cpu_count(),
+                               "preload": preload(), **summary, "rows": rows}, indent=2) + "\n")
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {out}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true", help="900 s episodes instead of 3600 s")
@@ -524,18 +611,24 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=3,
                         help="with --target: timed training episodes per case, each after its "
                         "own floor run; with --breakdown: timed episodes; with "
-                        "--allocator-pairs: pairs per scenario (default 3)")
+                        "--allocator-pairs or --process-pairs: pairs per scenario (default 3)")
     parser.add_argument("--scenario", choices=SCENARIOS, default=None,
                         help="with --breakdown: this scenario only (default both)")
     parser.add_argument("--allocator-pairs", metavar="LIB", default=None,
                         help="only the floor and --breakdown with and without LD_PRELOAD=LIB "
                         "(for example /usr/lib/x86_64-linux-gnu/libjemalloc.so.2), --reps "
                         "alternating pairs per scenario, to atsc_allocator.json")
+    parser.add_argument("--process-pairs", action="store_true",
+                        help="only compiled B = 1 training with SUMO in a worker process (the "
+                        "default) and in this process, --reps alternating pairs per scenario "
+                        "(default 3), to atsc_process.json")
+    parser.add_argument("--process-one", nargs=2, metavar=("SCENARIO", "WHERE"), default=None,
+                        help=argparse.SUPPRESS)  # one side of a --process-pairs pair
     parser.add_argument("--compiled-only", action="store_true",
                         help="with --target: skip the eager training cases")
     parser.add_argument("--out", type=Path, default=None,
-                        help="with --target, --breakdown or --allocator-pairs: write the JSON "
-                        "here instead of benchmarks/results/")
+                        help="with --target, --breakdown, --allocator-pairs or --process-pairs: "
+                        "write the JSON here instead of benchmarks/results/")
     args = parser.parse_args()
     if args.reps < 1:
         parser.error(f"--reps must be at least 1, got {args.reps}")
@@ -546,6 +639,17 @@ def main() -> None:
                 "atsc_target_static.json" if args.static_signals else "atsc_target.json")
         target_run(args.out or RESULTS.with_name(name), args.from_run, args.static_signals,
                    args.reps, args.compiled_only)
+        return
+    if args.process_one:
+        scenario, where = args.process_one
+        if scenario not in SCENARIOS or where not in ("here", "worker"):
+            parser.error(f"--process-one: got {scenario} {where}")
+        result = process_run(scenario, where == "here")
+        (args.out or RESULTS.with_name("atsc_process_one.json")).write_text(
+            json.dumps(result, indent=2) + "\n")
+        return
+    if args.process_pairs:
+        process_pairs(args.out or RESULTS.with_name("atsc_process.json"), args.reps)
         return
     if args.allocator_pairs:
         if not Path(args.allocator_pairs).is_file():
@@ -574,14 +678,15 @@ def main() -> None:
             floors["atsc_grid_detector_files"] = sumo_alone(key, seconds, detector_file=True)
         for backend in ("libsumo", "traci"):
             for num_envs in (1, 2):
-                r = env_run(scenario, seconds, num_envs, backend)
+                here = num_envs == 1 or None  # B = 1 in this process, as in every earlier suite
+                r = env_run(scenario, seconds, num_envs, backend, in_process=here)
                 r.update(scenario=scenario, backend=backend, num_envs=num_envs,
                          vs_floor=floors[scenario]["control_steps_per_s"] / r["steps_per_s"])
                 if args.train:
-                    r["train"] = train_run(scenario, seconds, num_envs, backend)
+                    r["train"] = train_run(scenario, seconds, num_envs, backend, in_process=here)
                     if backend == "libsumo" and num_envs == 1 and not args.no_compiled:
                         r["train_compiled"] = train_run(scenario, seconds, num_envs, backend,
-                                                        compiled=True)
+                                                        compiled=True, in_process=True)
                 rows.append(r)
     print(f"episode {seconds} s, SUMO {sumo_version()}, {os.cpu_count()} CPUs")
     for name, f in floors.items():
