@@ -283,7 +283,8 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
 
 
 def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
-    """Cost per agent-step as the grid grows (n x n intersections, libsumo, B = 1).
+    """Cost per agent-step as the grid grows (n x n intersections, libsumo in this process as in
+    the earlier suites, B = 1).
 
     For each size: the environment alone (random actions, one episode) and NeurComm training
     (whole iterations of T_B = 120 over the same episode length). The demand follows the grid's
@@ -292,7 +293,8 @@ def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
     rows = []
     for n in sizes:
         over = {"n_rows": n, "n_cols": n}
-        env = make("atsc_grid", num_envs=1, episode_seconds=seconds, autoreset=False, **over)
+        env = make("atsc_grid", num_envs=1, episode_seconds=seconds, autoreset=False,
+                   in_process=True, **over)
         try:
             sizes_ = np.asarray(env.spec.action_sizes)
             rng = np.random.default_rng(0)
@@ -307,7 +309,7 @@ def grid_scaling(sizes: tuple[int, ...], seconds: int) -> dict:
 
         cfg = resolve_config("atsc_grid", "neurcomm", {
             "env.episode_seconds": seconds, "env.n_rows": n, "env.n_cols": n,
-            "log_test_episodes": False})
+            "env.in_process": True, "log_test_episodes": False})
         trainer = Trainer(cfg)
         try:
             iters = max(1, (seconds // 5) // cfg.a2c.batch_size)

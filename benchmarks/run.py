@@ -81,6 +81,13 @@ def run_atsc_allocator() -> dict | None:
                            "atsc_allocator.json", "ATSC allocator pairs")
 
 
+def run_atsc_process() -> dict | None:
+    """Compiled B = 1 ATSC training with SUMO in a worker process (the default) and in this
+    process, two alternating pairs per scenario."""
+    return run_atsc_script(["--process-pairs", "--reps", "2"], "atsc_process.json",
+                           "ATSC process pairs")
+
+
 def run_atsc_breakdown() -> dict | None:
     """Compiled B = 1 ATSC training's time per control step by part (two timed episodes)."""
     return run_atsc_script(["--breakdown", "--reps", "2"], "atsc_breakdown.json",
@@ -155,6 +162,7 @@ def markdown(res: dict) -> str:
                   for o in ops]
     lines += atsc_breakdown_markdown(res.get("atsc_breakdown"))
     lines += atsc_allocator_markdown(res.get("atsc_allocator"))
+    lines += atsc_process_markdown(res.get("atsc_process"))
     lines += ["", f"Peak RSS of the training benchmark process: {tr['peak_rss_mb']:.0f} MB.", "",
               "## Scaling in the number of agents (CACC, NeurComm)", "",
               "| B | N | env steps/s | us per env step | us per agent-step |",
@@ -311,6 +319,26 @@ def atsc_allocator_markdown(al: dict | None) -> list[str]:
     return lines
 
 
+def atsc_process_markdown(pp: dict | None) -> list[str]:
+    """The process pairs (``bench_atsc_env.py --process-pairs``), if measured."""
+    if not pp:
+        return []
+    lines = ["", "Compiled NeurComm training at B = 1 with SUMO in a worker process (the default "
+             "since in-process SUMO proved not reproducible) and in the training process "
+             f"(`env.in_process=true`), fresh processes, alternating ({pp['date']}); ms per "
+             "control step, the part inside `env.step`, and the trained parameters' digest:", "",
+             "| scenario | pair | worker | in this process | worker / in-process | "
+             "digest, worker | digest, in-process |", "|---|---|---|---|---|---|---|"]
+    for r in pp["rows"]:
+        wk, ip = r["worker"], r["in_process"]
+        lines.append(f"| {r['scenario']} | {r['pair']} | {wk['ms_per_step']['total']:.2f} "
+                     f"(env {wk['ms_per_step']['env_step']:.2f}) | "
+                     f"{ip['ms_per_step']['total']:.2f} (env {ip['ms_per_step']['env_step']:.2f})"
+                     f" | {r['worker_over_in_process']:.2f}x | `{wk['params_sha256']}` | "
+                     f"`{ip['params_sha256']}` |")
+    return lines
+
+
 def atsc_scaling_markdown(grid: dict | None) -> list[str]:
     if not grid:
         return []
@@ -442,6 +470,7 @@ def main() -> None:
         res[key] = None if args.no_atsc or args.quick else run_atsc_target(static)
     res["atsc_breakdown"] = None if args.no_atsc or args.quick else run_atsc_breakdown()
     res["atsc_allocator"] = None if args.no_atsc or args.quick else run_atsc_allocator()
+    res["atsc_process"] = None if args.no_atsc or args.quick else run_atsc_process()
     res["atsc_scaling"] = None if args.no_atsc or args.quick else run_atsc_scaling()
     res["before_after"] = (json.loads(before_after.read_text()) if before_after.is_file()
                            else None)
