@@ -406,6 +406,14 @@ def write_breakdown(out: Path, episodes: int,
     print(f"wrote {out}")
 
 
+def alternating_pairs(reps: int, first, second):
+    """``(pair, scenario, order)`` for ``reps`` pairs of both scenarios; ``order`` is
+    ``(first, second)``, flipped every other pair so that neither side always runs first."""
+    for pair in range(reps):
+        for scenario in SCENARIOS:
+            yield pair, scenario, (first, second) if pair % 2 == 0 else (second, first)
+
+
 def allocator_pairs(lib: str, out: Path, reps: int = 3) -> None:
     """The floor (the ``sumo`` binary alone) and the compiled B = 1 training breakdown with and
     without ``LD_PRELOAD=lib``, alternating in fresh processes (the order flips every pair), for
@@ -414,34 +422,33 @@ def allocator_pairs(lib: str, out: Path, reps: int = 3) -> None:
     same (the allocator must not change a trajectory)."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for rep in range(reps):
-            for scenario in SCENARIOS:
-                res = {}
-                for lib_or_none in ((None, lib) if rep % 2 == 0 else (lib, None)):
-                    env = child_env(lib_or_none)
-                    floor = sumo_alone(scenario.removeprefix("atsc_"), 3600, env=env)
-                    part = Path(tmp) / "breakdown.json"
-                    subprocess.run([sys.executable, __file__, "--breakdown", "--reps", "2",
-                                    "--scenario", scenario, "--out", str(part)], check=True,
-                                   env=env, stdout=subprocess.DEVNULL)
-                    bd = json.loads(part.read_text())["rows"][0]
-                    res["preloaded" if lib_or_none else "stock"] = {
-                        "floor_wall_s": floor["wall_s"], "ms_per_step": bd["ms_per_step"],
-                        "params_sha256": bd["params_sha256"]}
-                st, pre = res["stock"], res["preloaded"]
-                ms_st, ms_pre = st["ms_per_step"], pre["ms_per_step"]
-                row = {"scenario": scenario, "pair": rep, **res,
-                       "floor_speedup": st["floor_wall_s"] / pre["floor_wall_s"],
-                       "sumo_step_speedup": ms_st["sumo"] / ms_pre["sumo"],
-                       "train_speedup": ms_st["total"] / ms_pre["total"],
-                       "same_params": st["params_sha256"] == pre["params_sha256"]}
-                rows.append(row)
-                print(f"{scenario:12s} pair {rep}: stock / preloaded time: floor "
-                      f"{row['floor_speedup']:.2f}x, SUMO in training "
-                      f"{row['sumo_step_speedup']:.2f}x, training step "
-                      f"{row['train_speedup']:.2f}x ({ms_st['total']:.2f} -> "
-                      f"{ms_pre['total']:.2f} ms); same parameters: {row['same_params']}",
-                      flush=True)
+        for rep, scenario, order in alternating_pairs(reps, None, lib):
+            res = {}
+            for lib_or_none in order:
+                env = child_env(lib_or_none)
+                floor = sumo_alone(scenario.removeprefix("atsc_"), 3600, env=env)
+                part = Path(tmp) / "breakdown.json"
+                subprocess.run([sys.executable, __file__, "--breakdown", "--reps", "2",
+                                "--scenario", scenario, "--out", str(part)], check=True,
+                               env=env, stdout=subprocess.DEVNULL)
+                bd = json.loads(part.read_text())["rows"][0]
+                res["preloaded" if lib_or_none else "stock"] = {
+                    "floor_wall_s": floor["wall_s"], "ms_per_step": bd["ms_per_step"],
+                    "params_sha256": bd["params_sha256"]}
+            st, pre = res["stock"], res["preloaded"]
+            ms_st, ms_pre = st["ms_per_step"], pre["ms_per_step"]
+            row = {"scenario": scenario, "pair": rep, **res,
+                   "floor_speedup": st["floor_wall_s"] / pre["floor_wall_s"],
+                   "sumo_step_speedup": ms_st["sumo"] / ms_pre["sumo"],
+                   "train_speedup": ms_st["total"] / ms_pre["total"],
+                   "same_params": st["params_sha256"] == pre["params_sha256"]}
+            rows.append(row)
+            print(f"{scenario:12s} pair {rep}: stock / preloaded time: floor "
+                  f"{row['floor_speedup']:.2f}x, SUMO in training "
+                  f"{row['sumo_step_speedup']:.2f}x, training step "
+                  f"{row['train_speedup']:.2f}x ({ms_st['total']:.2f} -> "
+                  f"{ms_pre['total']:.2f} ms); same parameters: {row['same_params']}",
+                  flush=True)
     summary = {f"{s}_{k}_median": float(np.median([r[k] for r in rows if r["scenario"] == s]))
                for s in SCENARIOS
                for k in ("floor_speedup", "sumo_step_speedup", "train_speedup")}
@@ -557,24 +564,23 @@ def process_pairs(out: Path, reps: int = 2) -> None:
     in-process ones may differ between runs: ``ATSCConfig.in_process``)."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for rep in range(reps):
-            for scenario in SCENARIOS:
-                res = {}
-                for here in ((False, True) if rep % 2 == 0 else (True, False)):
-                    part = Path(tmp) / "run.json"
-                    subprocess.run([sys.executable, __file__, "--process-one", scenario,
-                                    "here" if here else "worker", "--out", str(part)],
-                                   check=True, stdout=subprocess.DEVNULL)
-                    res["in_process" if here else "worker"] = json.loads(part.read_text())
-                wk, ip = res["worker"]["ms_per_step"], res["in_process"]["ms_per_step"]
-                row = {"scenario": scenario, "pair": rep, **res,
-                       "worker_over_in_process": wk["total"] / ip["total"]}
-                rows.append(row)
-                print(f"{scenario:12s} pair {rep}: worker {wk['total']:.2f} ms/step (env.step "
-                      f"{wk['env_step']:.2f}), in this process {ip['total']:.2f} "
-                      f"({ip['env_step']:.2f}): {row['worker_over_in_process']:.2f}x; digests "
-                      f"{res['worker']['params_sha256']} / {res['in_process']['params_sha256']}",
-                      flush=True)
+        for rep, scenario, order in alternating_pairs(reps, False, True):
+            res = {}
+            for here in order:
+                part = Path(tmp) / "run.json"
+                subprocess.run([sys.executable, __file__, "--process-one", scenario,
+                                "here" if here else "worker", "--out", str(part)],
+                               check=True, stdout=subprocess.DEVNULL)
+                res["in_process" if here else "worker"] = json.loads(part.read_text())
+            wk, ip = res["worker"]["ms_per_step"], res["in_process"]["ms_per_step"]
+            row = {"scenario": scenario, "pair": rep, **res,
+                   "worker_over_in_process": wk["total"] / ip["total"]}
+            rows.append(row)
+            print(f"{scenario:12s} pair {rep}: worker {wk['total']:.2f} ms/step (env.step "
+                  f"{wk['env_step']:.2f}), in this process {ip['total']:.2f} "
+                  f"({ip['env_step']:.2f}): {row['worker_over_in_process']:.2f}x; digests "
+                  f"{res['worker']['params_sha256']} / {res['in_process']['params_sha256']}",
+                  flush=True)
     summary = {f"{s}_worker_over_in_process_median": float(np.median(
         [r["worker_over_in_process"] for r in rows if r["scenario"] == s])) for s in SCENARIOS}
     out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
