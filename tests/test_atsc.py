@@ -18,7 +18,7 @@ from netmarl.envs.atsc.grid import (GRID_PHASES, GridGeometry, build_grid_networ
 from netmarl.envs.atsc.layout import monaco_layout
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.signals import transition_state
-from netmarl.envs.atsc.workers import WorkerError
+from netmarl.envs.atsc.workers import WorkerError, _has_fixed_addresses
 
 MONACO_IDS = sorted(monaco.NODE_PHASE_KEY)
 MONACO_LINKS = [14, 12, 6, 3, 6, 12, 5, 12, 6, 18, 6, 2, 12, 6, 4, 12, 6, 9, 14, 6, 3, 12, 12, 11,
@@ -236,10 +236,12 @@ def test_workers_equal_single_runs_and_autoreset(cache):
 
 
 def test_default_b1_runs_libsumo_in_a_worker_and_traci_here(cache):
-    """libsumo goes to a worker process at B = 1 too (reproducibility); TraCI stays here."""
+    """libsumo goes to a worker process at B = 1 too, without address randomisation
+    (reproducibility); TraCI stays here."""
     with grid(cache, episode_seconds=50) as env:
         assert env._copies.__class__.__name__ == "WorkerPool"
         assert env._copies.pids[0] != os.getpid()
+        assert _has_fixed_addresses(env._copies.pids[0])
     with grid(cache, episode_seconds=50, backend="traci") as env:
         assert env._copies.__class__.__name__ == "LocalCopies"
 
@@ -265,9 +267,10 @@ def _monaco_two_episodes(churn: bool) -> np.ndarray:
 def test_monaco_trajectory_does_not_depend_on_this_process_heap():
     """Same seed, same actions, a different heap history here: the same trajectory.
 
-    SUMO's results depend on its process's heap history; with libsumo in this process
+    SUMO's results depend on the addresses its objects get; with libsumo in this process
     (``in_process=True``) the two runs part in the second episode (seen at step 1064 of 1440
-    on this machine); the default worker process keeps SUMO's heap to itself."""
+    on this machine), and so did two workers with address randomisation on. The default
+    worker keeps SUMO's heap to itself and starts without address randomisation."""
     np.testing.assert_array_equal(_monaco_two_episodes(churn=False),
                                   _monaco_two_episodes(churn=True))
 

@@ -54,10 +54,10 @@ class ATSCConfig(StrictModel):
         in_process: run a single copy inside this process instead of a worker process. None:
             only with TraCI at B = 1 (its SUMO is a server process of its own anyway). An
             in-process libsumo saves the worker's round trip but is not reproducible: SUMO's
-            results depend on the history of the process's heap (Monaco trajectories with the
-            same seeds and actions part after one or two episodes when torch or Python allocate
-            differently), so the default keeps every libsumo in its own process. B > 1 always
-            uses worker processes.
+            results depend on the addresses its objects get, so on the process's heap history
+            and address randomisation (Monaco trajectories with the same seeds and actions part
+            after one or two episodes). The default runs every libsumo in a worker process of
+            its own, started without address randomisation. B > 1 always uses workers.
         worker_timeout: seconds to wait for any worker reply before raising.
         sumo_args: extra command-line options passed to SUMO.
         default_seed: episode seed when ``reset()`` gets none (the reference's 12).

@@ -1,8 +1,9 @@
 """Copies of a scenario behind one interface: in this process or one worker process each.
 
-libsumo holds one simulation per process, and its results depend on the process's heap history
-(``ATSCConfig.in_process``), so by default every copy runs in a worker process of its own, each
-owning one :class:`~netmarl.envs.atsc.sim.SumoCopy`. A worker is a fresh interpreter started with
+libsumo holds one simulation per process, and its results depend on the addresses its objects
+get (``ATSCConfig.in_process``), so by default every copy runs in a worker process of its own,
+started without address-space randomisation (Linux), each owning one
+:class:`~netmarl.envs.atsc.sim.SumoCopy`. A worker is a fresh interpreter started with
 ``subprocess`` (``python -c "...worker_entry(fd)"``) and talks over a socket pair wrapped in a
 ``multiprocessing`` connection. Unlike ``multiprocessing``'s spawn, this never re-imports the
 user's main script, so scripts need no ``if __name__ == "__main__"`` guard, and unlike fork it
@@ -15,12 +16,14 @@ on garbage collection every worker is stopped (and killed if it does not stop).
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import socket
 import subprocess
 import sys
 import time
+import warnings
 import weakref
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -100,6 +103,34 @@ def _serve(conn: Any, kwargs: dict[str, Any]) -> None:
             copy.close()
 
 
+#: Linux ``personality`` flag: no address-space layout randomisation for the process
+ADDR_NO_RANDOMIZE = 0x0040000
+
+
+def _fixed_addresses() -> None:
+    """In the worker before ``exec`` (Linux): turn off address-space randomisation.
+
+    SUMO's results depend on the addresses its objects get: with randomisation on, two fresh
+    workers given the same seed and actions can part (a Monaco episode did, at step 1,064 of
+    1,440). Failure is left silent here; the parent checks the flag and warns.
+    """
+    libc = ctypes.CDLL(None, use_errno=True)
+    current = libc.personality(0xFFFFFFFF)  # query
+    if current != -1:
+        libc.personality(current | ADDR_NO_RANDOMIZE)
+
+
+def _has_fixed_addresses(pid: int) -> bool:
+    """Whether process ``pid`` runs without address-space randomisation (Linux)."""
+    try:
+        return bool(int(Path(f"/proc/{pid}/personality").read_text(), 16) & ADDR_NO_RANDOMIZE)
+    except (OSError, ValueError):
+        return False
+
+
+_warned_random_addresses = False
+
+
 def _launch(b: int, kwargs: dict[str, Any]) -> tuple[subprocess.Popen, Connection]:
     """Start worker ``b`` as a fresh interpreter and send it the copy's arguments."""
     mine, theirs = socket.socketpair()
@@ -108,9 +139,17 @@ def _launch(b: int, kwargs: dict[str, Any]) -> tuple[subprocess.Popen, Connectio
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (src_root, env.get("PYTHONPATH")) if p)
     code = f"from netmarl.envs.atsc.workers import worker_entry; worker_entry({fd})"
+    linux = sys.platform.startswith("linux")
     proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=(fd,), env=env,
-                            stdin=subprocess.DEVNULL)
+                            stdin=subprocess.DEVNULL,
+                            preexec_fn=_fixed_addresses if linux else None)
     theirs.close()
+    global _warned_random_addresses
+    if not (linux and _has_fixed_addresses(proc.pid)) and not _warned_random_addresses:
+        _warned_random_addresses = True
+        warnings.warn("SUMO workers run with address-space randomisation (could not turn it off "
+                      "here); ATSC trajectories may differ between runs with the same seeds",
+                      RuntimeWarning, stacklevel=3)
     conn = Connection(mine.detach())
     conn.send(kwargs)
     return proc, conn
