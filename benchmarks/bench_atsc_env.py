@@ -175,9 +175,10 @@ class SumoStepTimer(CallTimer):
 def env_run(scenario: str, seconds: int, num_envs: int, backend: str,
             in_process: bool | None = None) -> dict:
     """Random actions over one episode; steps/s of the batched step loop (reset excluded).
-    ``in_process``: the environment's option (None: its default, a worker for libsumo)."""
+    ``in_process``: the environment's option (None: its default, a worker process)."""
+    here = {} if in_process is None else {"in_process": in_process}
     env = make(scenario, num_envs=num_envs, backend=backend, episode_seconds=seconds,
-               autoreset=False, in_process=in_process)
+               autoreset=False, **here)
     try:
         sizes = np.asarray(env.spec.action_sizes)
         rng = np.random.default_rng(0)
@@ -224,7 +225,7 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     equal traffic. Only the ``setRedYellowGreenState`` calls are missing (at most one per agent
     and half-step).
 
-    ``in_process``: the environment's option (None: its default, a worker process for libsumo;
+    ``in_process``: the environment's option (None: its default, a worker process;
     ``sim_share`` and ``static_signals`` need True).
     """
     from netmarl.train import Trainer, resolve_config
@@ -242,10 +243,10 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
             raise ValueError(f"{from_run} is not a {scenario} run at B = {num_envs} with "
                              f"{seconds} s episodes")
     else:
+        here = {} if in_process is None else {"env.in_process": in_process}
         cfg = resolve_config(scenario, "neurcomm", {"num_envs": num_envs, "env.backend": backend,
                                                     "env.episode_seconds": seconds,
-                                                    "compile": compiled,
-                                                    "env.in_process": in_process})
+                                                    "compile": compiled, **here})
     trainer = Trainer(cfg)
     if state is not None:
         trainer.load_state_dict(state)

@@ -235,14 +235,15 @@ def test_workers_equal_single_runs_and_autoreset(cache):
         np.testing.assert_array_equal(obs1[:-1, 0], obs2[:-1, b])
 
 
-def test_default_b1_runs_libsumo_in_a_worker_and_traci_here(cache):
-    """libsumo goes to a worker process at B = 1 too, without address randomisation
-    (reproducibility); TraCI stays here."""
-    with grid(cache, episode_seconds=50) as env:
+@pytest.mark.parametrize("backend", ["libsumo", "traci"])
+def test_default_b1_runs_in_a_worker_without_address_randomisation(cache, backend):
+    """SUMO goes to a worker process at B = 1 too, without address randomisation (which its
+    TraCI server inherits): reproducibility, see the heap test below."""
+    with grid(cache, episode_seconds=50, backend=backend) as env:
         assert env._copies.__class__.__name__ == "WorkerPool"
         assert env._copies.pids[0] != os.getpid()
         assert _has_fixed_addresses(env._copies.pids[0])
-    with grid(cache, episode_seconds=50, backend="traci") as env:
+    with grid(cache, episode_seconds=50, backend=backend, in_process=True) as env:
         assert env._copies.__class__.__name__ == "LocalCopies"
 
 

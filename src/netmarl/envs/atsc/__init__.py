@@ -11,9 +11,10 @@ Faithful by default, fixed on request (env_spec 9): ``dedupe_lanes`` (9.1), ``fi
 (9.10), ``speed_dev`` (SUMO 0.32 vs >= 1.0 default, 10). The reference's reward / metric
 definitions (9.2, 9.3) are kept as they are.
 
-Simulation: one worker interpreter per copy, each running libsumo (:mod:`.workers`; at
-B = 1 too, since an in-process libsumo is not reproducible: ``ATSCConfig.in_process``), or
-``backend="traci"`` (also for ``gui=True``). One SUMO per copy, reloaded for every episode.
+Simulation: one worker interpreter per copy (:mod:`.workers`; at B = 1 too, since SUMO in
+this process is not reproducible: ``ATSCConfig.in_process``), running libsumo or, with
+``backend="traci"`` (also for ``gui=True``), a SUMO server. One SUMO per copy, reloaded for
+every episode.
 In test mode ``record_metrics=True`` records the paper's per-second traffic rows and per-trip
 rows (``env.pop_records()``). Controllers: :mod:`.controllers`.
 

@@ -51,13 +51,13 @@ class ATSCConfig(StrictModel):
         work_dir: parent folder of the per-copy temporary folders (None: the system temp dir).
         detector_period: grid E2 aggregation period in s; longer than an episode so that the
             detectors never write an interval (their file is SUMO's null device anyway).
-        in_process: run a single copy inside this process instead of a worker process. None:
-            only with TraCI at B = 1 (its SUMO is a server process of its own anyway). An
-            in-process libsumo saves the worker's round trip but is not reproducible: SUMO's
-            results depend on the addresses its objects get, so on the process's heap history
-            and address randomisation (Monaco trajectories with the same seeds and actions part
-            after one or two episodes). The default runs every libsumo in a worker process of
-            its own, started without address randomisation. B > 1 always uses workers.
+        in_process: run a single copy (B = 1) inside this process instead of a worker
+            process. Saves the worker's round trip but is not reproducible: SUMO's results
+            depend on the addresses its objects get, so on the process's heap history and on
+            address randomisation (Monaco trajectories with the same seeds and actions part
+            after one or two episodes). The default runs every copy in a worker process of its
+            own, started without address randomisation (TraCI's SUMO server, the worker's
+            child, inherits that).
         worker_timeout: seconds to wait for any worker reply before raising.
         sumo_args: extra command-line options passed to SUMO.
         default_seed: episode seed when ``reset()`` gets none (the reference's 12).
@@ -88,7 +88,7 @@ class ATSCConfig(StrictModel):
     cache_dir: str | None = None
     work_dir: str | None = None
     detector_period: float = Field(86400.0, gt=0)
-    in_process: bool | None = None
+    in_process: bool = False
     worker_timeout: float = Field(120.0, gt=0)
     sumo_args: tuple[str, ...] = ()
     default_seed: int = Field(12, ge=0)

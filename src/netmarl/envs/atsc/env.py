@@ -93,9 +93,7 @@ class ATSCEnv(BatchedEnv):
         self._folder = tempfile.mkdtemp(prefix="netmarl-atsc-", dir=cfg.work_dir)
         kwargs = [dict(cfg=cfg, layout=lay, files=files, routes_xml=routes, copy_index=b,
                        record=record, folder_root=self._folder) for b in range(num_envs)]
-        in_process = cfg.in_process
-        if in_process is None:  # libsumo in-process is not reproducible (ATSCConfig.in_process)
-            in_process = num_envs == 1 and cfg.backend == "traci"
+        in_process = cfg.in_process  # not reproducible, so off by default (see ATSCConfig)
         if in_process and num_envs > 1:
             raise ValueError("in_process=True supports num_envs=1 only (libsumo runs one "
                              "simulation per process)")

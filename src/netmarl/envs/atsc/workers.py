@@ -128,8 +128,6 @@ def _has_fixed_addresses(pid: int) -> bool:
         return False
 
 
-_warned_random_addresses = False
-
 
 def _launch(b: int, kwargs: dict[str, Any]) -> tuple[subprocess.Popen, Connection]:
     """Start worker ``b`` as a fresh interpreter and send it the copy's arguments."""
@@ -144,12 +142,10 @@ def _launch(b: int, kwargs: dict[str, Any]) -> tuple[subprocess.Popen, Connectio
                             stdin=subprocess.DEVNULL,
                             preexec_fn=_fixed_addresses if linux else None)
     theirs.close()
-    global _warned_random_addresses
-    if not (linux and _has_fixed_addresses(proc.pid)) and not _warned_random_addresses:
-        _warned_random_addresses = True
+    if not (linux and _has_fixed_addresses(proc.pid)):  # shown once: one warning location
         warnings.warn("SUMO workers run with address-space randomisation (could not turn it off "
                       "here); ATSC trajectories may differ between runs with the same seeds",
-                      RuntimeWarning, stacklevel=3)
+                      RuntimeWarning, stacklevel=2)
     conn = Connection(mine.detach())
     conn.send(kwargs)
     return proc, conn
