@@ -277,21 +277,26 @@ def atsc_target_rows(rows: list[dict], traffic: str) -> list[str]:
     return lines
 
 
+def table_header(intro: str, columns: list[str]) -> list[str]:
+    """An intro paragraph, then a markdown table header (the rows follow)."""
+    return [intro, "", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+
+
 def table_section(title: str, intro: str, columns: list[str]) -> list[str]:
     """A ``## title`` section: its intro paragraph, then a markdown table header."""
-    return [f"## {title}", "", intro, "", "| " + " | ".join(columns) + " |",
-            "|" + "---|" * len(columns)]
+    return [f"## {title}", "", *table_header(intro, columns)]
 
 
 def atsc_breakdown_markdown(bd: dict | None) -> list[str]:
     """The ATSC time-per-step table (``bench_atsc_env.py --breakdown``), if measured."""
     if not bd:
         return []
-    lines = ["", "ATSC, compiled NeurComm training at B = 1 (libsumo in-process, the policy's "
-             f"own traffic), ms per control step by part (timed wrappers, {bd['date']}; median "
-             "of the timed episodes):", "",
-             "| scenario | total | SUMO | acting | update | observation and reward | "
-             "signal commands | other |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["", *table_header(
+        "ATSC, compiled NeurComm training at B = 1 (libsumo in-process, the policy's own "
+        f"traffic), ms per control step by part (timed wrappers, {bd['date']}; median of the "
+        "timed episodes):",
+        ["scenario", "total", "SUMO", "acting", "update", "observation and reward",
+         "signal commands", "other"])]
     for r in bd["rows"]:
         m = r["ms_per_step"]
         lines.append(f"| {r['scenario']} | {m['total']:.2f} | {m['sumo']:.2f} | "
@@ -304,12 +309,12 @@ def atsc_allocator_markdown(al: dict | None) -> list[str]:
     """The allocator pairs (``bench_atsc_env.py --allocator-pairs``), if measured."""
     if not al:
         return []
-    lines = ["", f"The same with `LD_PRELOAD={al['preloaded']}` against glibc's allocator "
-             f"(fresh processes, alternating, {al['date']}): stock time over preloaded time per "
-             "pair, and whether both trained the same parameters:", "",
-             "| scenario | pair | floor (`sumo` alone) | SUMO in training | training step | "
-             "training ms per step, stock -> preloaded | same parameters |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["", *table_header(
+        f"The same with `LD_PRELOAD={al['preloaded']}` against glibc's allocator (fresh "
+        f"processes, alternating, {al['date']}): stock time over preloaded time per pair, and "
+        "whether both trained the same parameters:",
+        ["scenario", "pair", "floor (`sumo` alone)", "SUMO in training", "training step",
+         "training ms per step, stock -> preloaded", "same parameters"])]
     for r in al["rows"]:
         lines.append(f"| {r['scenario']} | {r['pair']} | {r['floor_speedup']:.2f}x | "
                      f"{r['sumo_step_speedup']:.2f}x | {r['train_speedup']:.2f}x | "
@@ -323,12 +328,13 @@ def atsc_process_markdown(pp: dict | None) -> list[str]:
     """The process pairs (``bench_atsc_env.py --process-pairs``), if measured."""
     if not pp:
         return []
-    lines = ["", "Compiled NeurComm training at B = 1 with SUMO in a worker process (the default "
-             "since in-process SUMO proved not reproducible) and in the training process "
-             f"(`env.in_process=true`), fresh processes, alternating ({pp['date']}); ms per "
-             "control step, the part inside `env.step`, and the trained parameters' digest:", "",
-             "| scenario | pair | worker | in this process | worker / in-process | "
-             "digest, worker | digest, in-process |", "|---|---|---|---|---|---|---|"]
+    lines = ["", *table_header(
+        "Compiled NeurComm training at B = 1 with SUMO in a worker process (the default since "
+        "in-process SUMO proved not reproducible) and in the training process "
+        f"(`env.in_process=true`), fresh processes, alternating ({pp['date']}); ms per control "
+        "step, the part inside `env.step`, and the trained parameters' digest:",
+        ["scenario", "pair", "worker", "in this process", "worker / in-process",
+         "digest, worker", "digest, in-process"])]
     for r in pp["rows"]:
         wk, ip = r["worker"], r["in_process"]
         lines.append(f"| {r['scenario']} | {r['pair']} | {wk['ms_per_step']['total']:.2f} "
