@@ -12,7 +12,11 @@ import argparse
 import json
 import resource
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from collections.abc import Callable
 from typing import Any
 
@@ -86,6 +90,23 @@ def training_rates(scenario: str, algo: str, B: int, updates: int, reps: int = 1
                       int(extra.get("torch_threads", 1)))] = current_rss_mb()
     tr.close()
     return rates
+
+
+def fresh_training_rates(scenario: str, algo: str, B: int, updates: int, reps: int = 1,
+                         **extra: Any) -> list[float]:
+    """:func:`training_rates` in a fresh interpreter, as ``netmarl train`` runs one training per
+    process; the case's RSS is that process's own. Used for the compiled cases: in one long
+    benchmark process, the torch.compile state left by earlier cases (dynamo's caches and
+    guards for shared code, the heap) sits under every later case, which no user's run has."""
+    case = {"scenario": scenario, "algo": algo, "B": B, "updates": updates, "reps": reps,
+            "extra": extra}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "case.json"
+        subprocess.run([sys.executable, __file__, "--one-case", json.dumps(case),
+                        "--out", str(out)], check=True, stdout=subprocess.DEVNULL)
+        done = json.loads(out.read_text())
+    CASE_RSS.update(done["case_rss_mb"])
+    return done["rates"]
 
 
 def training_rate(scenario: str, algo: str, B: int, updates: int, **extra: Any) -> float:
@@ -208,7 +229,8 @@ def run_training_suite(quick: bool) -> dict[str, Any]:
         if threads > 1:
             extra["torch_threads"] = threads
         iters = max(2, upd // (1 if B == 1 else 4 if B == 16 else 8))
-        res["training"][key] = stats(training_rates(scenario, algo, B, iters, reps, **extra))
+        rates = fresh_training_rates if compiled else training_rates
+        res["training"][key] = stats(rates(scenario, algo, B, iters, reps, **extra))
         if B < 64:
             res["floor"][key] = stats(compute_floors(scenario, algo, B, upd, reps, **extra))
     for algo in ("neurcomm", "imagcomm"):
@@ -246,8 +268,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default="benchmarks/results/training.json")
+    parser.add_argument("--one-case", metavar="JSON", help=argparse.SUPPRESS)  # see fresh_...
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.one_case:
+        case = json.loads(args.one_case)
+        rates = training_rates(case["scenario"], case["algo"], case["B"], case["updates"],
+                               case["reps"], **case["extra"])
+        Path(args.out).write_text(json.dumps({"rates": rates, "case_rss_mb": CASE_RSS}))
+        return
     res = {"training": run_training_suite(args.quick), "scaling": run_scaling_suite(args.quick)}
     with open(args.out, "w") as fh:
         json.dump(res, fh, indent=2)

@@ -130,11 +130,13 @@ def markdown(res: dict) -> str:
         "B = 4 on, training reuses the rollout's autograd graph instead of recomputing the "
         "batch, so it can beat this floor. `compiled`: `compile: true` (torch.compile, "
         "inductor); its one-off compilation (about 1-2 minutes, then cached on disk) is "
-        "excluded.", "",
+        "excluded, and each compiled case trains in a fresh process of its own (as "
+        "`netmarl train` does), not after the other cases in the benchmark process.", "",
         "`x reference`: against the reference's IA2C rate (79) for IA2C and its variants, its "
         "NeurComm rate (44) for every communicating method (the reference was timed on these "
         "two only). `RSS`: resident memory of the benchmark process at the end of the case, its "
-        "trainer alive (the process's earlier cases included, so an upper bound per case).", "",
+        "trainer alive (the process's earlier cases included, so an upper bound per case; a "
+        "compiled case's own process).", "",
         "| scenario / algorithm / B | training | x reference | floor | training / floor | "
         "RSS (MB) |", "|---|---|---|---|---|---|",
     ]
