@@ -16,8 +16,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -268,7 +268,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", default="benchmarks/results/training.json")
-    parser.add_argument("--one-case", metavar="JSON", help=argparse.SUPPRESS)  # see fresh_...
+    parser.add_argument("--one-case", metavar="JSON", help=argparse.SUPPRESS)  # fresh_training_rates
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.one_case:
