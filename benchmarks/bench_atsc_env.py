@@ -461,7 +461,7 @@ def allocator_pairs(lib: str, out: Path, reps: int = 3) -> None:
 
 
 def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
-               reps: int = 3, compiled_only: bool = False) -> None:
+               reps: int = 3, compiled_only: bool = False, worker: bool = False) -> None:
     """Training time over the static-program floor: fresh NeurComm eager and compiled, or
     (``from_runs``) each named run continued, compiled; ``static_signals``: the fresh NeurComm
     cases on the floor's own traffic (see train_run). Per case, ``reps`` timed training episodes,
@@ -469,7 +469,9 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
     between runs minutes apart); the ratios are per pair, reported as median and range.
     ``compiled_only``: skip the eager cases. Under ``LD_PRELOAD`` (see :func:`preload`) each
     pair also runs the stock floor, and the rows carry ``vs_stock_floor`` beside ``vs_floor``
-    (the floor with the same library preloaded)."""
+    (the floor with the same library preloaded). ``worker``: SUMO in the default worker process
+    instead of this one (the path users get; SUMO's stepping is not timed there, so the rows have
+    no ``vs_own_traffic``)."""
     from netmarl.runs import RunDir
 
     # the scenario from each run's config (train_run loads its checkpoint)
@@ -487,32 +489,34 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
 
         train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled, from_run=from_run,
                           static_signals=static_signals, timed_episodes=reps, before_each=floor,
-                          in_process=True)
+                          in_process=not worker)
         if "error" in train:
             raise RuntimeError(f"{scenario} training failed: {train['error']}")
         vs_floor = [e["floor_steps_per_s"] / e["train_steps_per_s"] for e in train["episodes"]]
-        vs_own = [1 / e["sim_share"] for e in train["episodes"]]
+        vs_own = [] if worker else [1 / e["sim_share"] for e in train["episodes"]]
         row = {"scenario": scenario, "compiled": compiled, "from_run": from_run,
-               "static_signals": static_signals,
+               "static_signals": static_signals, "in_process": not worker,
                "floor_steps_per_s": float(np.median([e["floor_steps_per_s"]
                                                      for e in train["episodes"]])),
                "train_steps_per_s": train["train_steps_per_s"],
                "vs_floor": float(np.median(vs_floor)), "vs_floor_range": [min(vs_floor),
                                                                           max(vs_floor)],
-               "vs_own_traffic": float(np.median(vs_own)),
-               "vs_own_traffic_range": [min(vs_own), max(vs_own)],
                "train": train}
+        if vs_own:
+            row.update(vs_own_traffic=float(np.median(vs_own)),
+                       vs_own_traffic_range=[min(vs_own), max(vs_own)])
         if preload():
             vs_stock = [e["stock_floor_steps_per_s"] / e["train_steps_per_s"]
                         for e in train["episodes"]]
             row.update(vs_stock_floor=float(np.median(vs_stock)),
                        vs_stock_floor_range=[min(vs_stock), max(vs_stock)])
         mode = "compiled" if compiled else "eager"
+        own = (f", {row['vs_own_traffic']:.2f}x SUMO's own stepping "
+               f"({min(vs_own):.2f}-{max(vs_own):.2f})" if vs_own else ", SUMO in a worker")
         print(f"{from_run or scenario:12s} {mode:8s} floor {row['floor_steps_per_s']:6.1f} "
               f"steps/s, training {row['train_steps_per_s']:6.1f}: {row['vs_floor']:.2f}x the "
-              f"floor's time ({min(vs_floor):.2f}-{max(vs_floor):.2f}), "
-              f"{row['vs_own_traffic']:.2f}x SUMO's own stepping "
-              f"({min(vs_own):.2f}-{max(vs_own):.2f}); medians of {reps}", flush=True)
+              f"floor's time ({min(vs_floor):.2f}-{max(vs_floor):.2f}){own}; medians of {reps}",
+              flush=True)
         if preload():
             print(f"{'':21s} with {preload()}: {row['vs_stock_floor']:.2f}x the stock floor's "
                   f"time ({min(vs_stock):.2f}-{max(vs_stock):.2f})", flush=True)
@@ -635,6 +639,9 @@ def main() -> None:
                         help=argparse.SUPPRESS)  # one side of a --process-pairs pair
     parser.add_argument("--compiled-only", action="store_true",
                         help="with --target: skip the eager training cases")
+    parser.add_argument("--worker", action="store_true",
+                        help="with --target: SUMO in the default worker process instead of "
+                        "this one (the path users get; no SUMO-share figure)")
     parser.add_argument("--out", type=Path, default=None,
                         help="with --target, --breakdown, --allocator-pairs or --process-pairs: "
                         "write the JSON here instead of benchmarks/results/")
@@ -644,10 +651,12 @@ def main() -> None:
     if args.target:
         if args.static_signals and args.from_run:
             parser.error("--static-signals measures fresh NeurComm; drop --from-run")
+        if args.static_signals and args.worker:
+            parser.error("--static-signals needs SUMO in this process; drop --worker")
         name = ("atsc_target_trained.json" if args.from_run else
                 "atsc_target_static.json" if args.static_signals else "atsc_target.json")
         target_run(args.out or RESULTS.with_name(name), args.from_run, args.static_signals,
-                   args.reps, args.compiled_only)
+                   args.reps, args.compiled_only, args.worker)
         return
     if args.process_one:
         scenario, where = args.process_one
