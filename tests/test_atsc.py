@@ -247,6 +247,12 @@ def test_default_b1_runs_in_a_worker_without_address_randomisation(cache, backen
         assert env._copies.__class__.__name__ == "LocalCopies"
 
 
+def test_in_process_with_several_copies_is_refused_before_any_folder(cache, tmp_path):
+    with pytest.raises(ValueError, match="in_process=True supports num_envs=1 only"):
+        grid(cache, num_envs=2, in_process=True, work_dir=str(tmp_path))
+    assert list(tmp_path.iterdir()) == []
+
+
 def _monaco_two_episodes(churn: bool) -> np.ndarray:
     """Obs [2 * 720, N, S] of two chained Monaco episodes under fixed random actions; with
     ``churn``, this process allocates and frees buffers of random sizes around every step."""

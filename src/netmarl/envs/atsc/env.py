@@ -88,16 +88,15 @@ class ATSCEnv(BatchedEnv):
             episode_steps=cfg.episode_steps, simulator="sumo", obs_low=0.0, obs_high=high,
             extras={"phases": lay.phases, "links": lay.links, "backend": cfg.backend})
         record = cfg.record_metrics and mode == "test"
+        if cfg.in_process and num_envs > 1:  # opt-in, not reproducible (see ATSCConfig)
+            raise ValueError("in_process=True supports num_envs=1 only (libsumo runs one "
+                             "simulation per process)")
         # one folder for every copy's route / tripinfo files, removed on close even when a
         # worker was killed before it could clean up
         self._folder = tempfile.mkdtemp(prefix="netmarl-atsc-", dir=cfg.work_dir)
         kwargs = [dict(cfg=cfg, layout=lay, files=files, routes_xml=routes, copy_index=b,
                        record=record, folder_root=self._folder) for b in range(num_envs)]
-        in_process = cfg.in_process  # not reproducible, so off by default (see ATSCConfig)
-        if in_process and num_envs > 1:
-            raise ValueError("in_process=True supports num_envs=1 only (libsumo runs one "
-                             "simulation per process)")
-        pool = LocalCopies if in_process else WorkerPool
+        pool = LocalCopies if cfg.in_process else WorkerPool
         try:
             self._copies = pool(kwargs, timeout=cfg.worker_timeout)
         except BaseException:

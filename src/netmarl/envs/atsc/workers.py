@@ -128,7 +128,6 @@ def _has_fixed_addresses(pid: int) -> bool:
         return False
 
 
-
 def _launch(b: int, kwargs: dict[str, Any]) -> tuple[subprocess.Popen, Connection]:
     """Start worker ``b`` as a fresh interpreter and send it the copy's arguments."""
     mine, theirs = socket.socketpair()
