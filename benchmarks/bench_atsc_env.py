@@ -23,9 +23,11 @@ agent-step of the environment and of NeurComm training on 3x3, 5x5, 7x7 and 10x1
 update, observation and reward, signal commands and the rest (timed wrappers);
 ``--allocator-pairs LIB`` repeats the floor and the breakdown with and without
 ``LD_PRELOAD=LIB`` in fresh processes, alternating. Under ``LD_PRELOAD`` the target's pairs also
-time the stock floor (the ``sumo`` binary without it). ``--process-pairs`` times compiled B = 1
-training with SUMO in a worker process (the environment's default, reproducible) against SUMO in
-this process (``in_process=True``), alternating in fresh processes. Every other B = 1 figure here
+time the stock floor (the ``sumo`` binary without it); ``--target --worker --sumo-preload LIB``
+preloads LIB into SUMO's worker only (the environment's ``sumo_preload``) and times the floor
+both ways. ``--process-pairs`` times compiled B = 1 training with SUMO in a worker process (the
+environment's default, reproducible) against SUMO in this process (``in_process=True``),
+alternating in fresh processes. Every other B = 1 figure here
 runs SUMO in this process, as in every suite before the default changed.
 
 Usage::
@@ -39,6 +41,8 @@ Usage::
     python benchmarks/bench_atsc_env.py --target --static-signals  # on the floor's own traffic
     LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2 \
         python benchmarks/bench_atsc_env.py --target --compiled-only --out jemalloc_target.json
+    python benchmarks/bench_atsc_env.py --target --compiled-only --worker \
+        --sumo-preload /usr/lib/x86_64-linux-gnu/libjemalloc.so.2
     python benchmarks/bench_atsc_env.py --breakdown        # training's time per step by part
     python benchmarks/bench_atsc_env.py --allocator-pairs /usr/lib/x86_64-linux-gnu/libjemalloc.so.2
     python benchmarks/bench_atsc_env.py --process-pairs    # the worker's cost at B = 1
@@ -200,7 +204,7 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
               compiled: bool = False, from_run: str | None = None,
               static_signals: bool = False, timed_episodes: int = 1,
               before_each: Callable[[], dict] | None = None,
-              in_process: bool | None = None) -> dict:
+              in_process: bool | None = None, sumo_preload: str | None = None) -> dict:
     """NeurComm training steps/s (env steps per wall second over whole iterations).
 
     The first episode is a warm-up (with ``compiled``, torch.compile builds its graphs there);
@@ -226,7 +230,8 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     and half-step).
 
     ``in_process``: the environment's option (None: its default, a worker process;
-    ``sim_share`` and ``static_signals`` need True).
+    ``sim_share`` and ``static_signals`` need True). ``sumo_preload``: the environment's option
+    of that name (a library preloaded into SUMO's worker), for a fresh NeurComm.
     """
     from netmarl.train import Trainer, resolve_config
 
@@ -244,6 +249,8 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
                              f"{seconds} s episodes")
     else:
         here = {} if in_process is None else {"env.in_process": in_process}
+        if sumo_preload:
+            here["env.sumo_preload"] = sumo_preload
         cfg = resolve_config(scenario, "neurcomm", {"num_envs": num_envs, "env.backend": backend,
                                                     "env.episode_seconds": seconds,
                                                     "compile": compiled, **here})
@@ -461,7 +468,8 @@ def allocator_pairs(lib: str, out: Path, reps: int = 3) -> None:
 
 
 def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
-               reps: int = 3, compiled_only: bool = False, worker: bool = False) -> None:
+               reps: int = 3, compiled_only: bool = False, worker: bool = False,
+               sumo_preload: str | None = None) -> None:
     """Training time over the static-program floor: fresh NeurComm eager and compiled, or
     (``from_runs``) each named run continued, compiled; ``static_signals``: the fresh NeurComm
     cases on the floor's own traffic (see train_run). Per case, ``reps`` timed training episodes,
@@ -471,7 +479,10 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
     pair also runs the stock floor, and the rows carry ``vs_stock_floor`` beside ``vs_floor``
     (the floor with the same library preloaded). ``worker``: SUMO in the default worker process
     instead of this one (the path users get; SUMO's stepping is not timed there, so the rows have
-    no ``vs_own_traffic``)."""
+    no ``vs_own_traffic``). ``sumo_preload`` (with ``worker``): the environment's option, a
+    library such as jemalloc preloaded into SUMO's worker only; ``vs_floor`` stays the stock
+    floor's, and each pair also runs the floor with the library preloaded
+    (``vs_preloaded_floor``)."""
     from netmarl.runs import RunDir
 
     # the scenario from each run's config (train_run loads its checkpoint)
@@ -485,17 +496,21 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
             if preload():
                 f["stock_floor_steps_per_s"] = sumo_alone(key, 3600, env=child_env(None))[
                     "control_steps_per_s"]
+            if sumo_preload:
+                f["preloaded_floor_steps_per_s"] = sumo_alone(
+                    key, 3600, env=child_env(sumo_preload))["control_steps_per_s"]
             return f
 
         train = train_run(scenario, 3600, 1, "libsumo", compiled=compiled, from_run=from_run,
                           static_signals=static_signals, timed_episodes=reps, before_each=floor,
-                          in_process=not worker)
+                          in_process=not worker, sumo_preload=sumo_preload)
         if "error" in train:
             raise RuntimeError(f"{scenario} training failed: {train['error']}")
         vs_floor = [e["floor_steps_per_s"] / e["train_steps_per_s"] for e in train["episodes"]]
         vs_own = [] if worker else [1 / e["sim_share"] for e in train["episodes"]]
         row = {"scenario": scenario, "compiled": compiled, "from_run": from_run,
                "static_signals": static_signals, "in_process": not worker,
+               "sumo_preload": sumo_preload,
                "floor_steps_per_s": float(np.median([e["floor_steps_per_s"]
                                                      for e in train["episodes"]])),
                "train_steps_per_s": train["train_steps_per_s"],
@@ -510,6 +525,11 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
                         for e in train["episodes"]]
             row.update(vs_stock_floor=float(np.median(vs_stock)),
                        vs_stock_floor_range=[min(vs_stock), max(vs_stock)])
+        if sumo_preload:
+            vs_pre = [e["preloaded_floor_steps_per_s"] / e["train_steps_per_s"]
+                      for e in train["episodes"]]
+            row.update(vs_preloaded_floor=float(np.median(vs_pre)),
+                       vs_preloaded_floor_range=[min(vs_pre), max(vs_pre)])
         mode = "compiled" if compiled else "eager"
         own = (f", {row['vs_own_traffic']:.2f}x SUMO's own stepping "
                f"({min(vs_own):.2f}-{max(vs_own):.2f})" if vs_own else ", SUMO in a worker")
@@ -520,11 +540,15 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
         if preload():
             print(f"{'':21s} with {preload()}: {row['vs_stock_floor']:.2f}x the stock floor's "
                   f"time ({min(vs_stock):.2f}-{max(vs_stock):.2f})", flush=True)
+        if sumo_preload:
+            print(f"{'':21s} SUMO's worker with {sumo_preload}; the floor with it too: "
+                  f"{row['vs_preloaded_floor']:.2f}x ({min(vs_pre):.2f}-{max(vs_pre):.2f})",
+                  flush=True)
         rows.append(row)
     out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                "sumo_version": sumo_version(), "cpus": os.cpu_count(),
                                "reps": reps, "load_1min_at_end": os.getloadavg()[0],
-                               "preload": preload(),
+                               "preload": preload(), "sumo_preload": sumo_preload,
                                "rows": rows}, indent=2) + "\n")
     print(f"wrote {out}")
 
@@ -642,6 +666,10 @@ def main() -> None:
     parser.add_argument("--worker", action="store_true",
                         help="with --target: SUMO in the default worker process instead of "
                         "this one (the path users get; no SUMO-share figure)")
+    parser.add_argument("--sumo-preload", metavar="LIB", default=None,
+                        help="with --target --worker: preload LIB (for example "
+                        "/usr/lib/x86_64-linux-gnu/libjemalloc.so.2) into SUMO's worker only "
+                        "(env.sumo_preload); each pair also times the floor with LIB")
     parser.add_argument("--out", type=Path, default=None,
                         help="with --target, --breakdown, --allocator-pairs or --process-pairs: "
                         "write the JSON here instead of benchmarks/results/")
@@ -653,10 +681,16 @@ def main() -> None:
             parser.error("--static-signals measures fresh NeurComm; drop --from-run")
         if args.static_signals and args.worker:
             parser.error("--static-signals needs SUMO in this process; drop --worker")
+        if args.sumo_preload and not (args.worker and not args.from_run and not preload()):
+            parser.error("--sumo-preload needs --worker, a fresh NeurComm (no --from-run) and "
+                         "no LD_PRELOAD on this process")
+        if args.sumo_preload and not (os.path.isabs(args.sumo_preload)
+                                      and os.path.isfile(args.sumo_preload)):
+            parser.error(f"--sumo-preload: no such library (absolute path): {args.sumo_preload}")
         name = ("atsc_target_trained.json" if args.from_run else
                 "atsc_target_static.json" if args.static_signals else "atsc_target.json")
         target_run(args.out or RESULTS.with_name(name), args.from_run, args.static_signals,
-                   args.reps, args.compiled_only, args.worker)
+                   args.reps, args.compiled_only, args.worker, args.sumo_preload)
         return
     if args.process_one:
         scenario, where = args.process_one

@@ -12,13 +12,15 @@ import pytest
 from netmarl.config import ConfigError
 from netmarl.envs import make, make_parallel_env
 from netmarl.envs.atsc import monaco
+from netmarl.envs.atsc.config import ATSCConfig
 from netmarl.envs.atsc.controllers import FixedTimeController, GreedyController
 from netmarl.envs.atsc.grid import (GRID_PHASES, GridGeometry, build_grid_network,
                                     grid_flow_table, sumo_version)
 from netmarl.envs.atsc.layout import monaco_layout
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.signals import transition_state
-from netmarl.envs.atsc.workers import WorkerError, _has_fixed_addresses
+from netmarl.envs.atsc.workers import (WorkerError, _has_fixed_addresses, _maps_file,
+                                      worker_environ)
 
 MONACO_IDS = sorted(monaco.NODE_PHASE_KEY)
 MONACO_LINKS = [14, 12, 6, 3, 6, 12, 5, 12, 6, 18, 6, 2, 12, 6, 4, 12, 6, 9, 14, 6, 3, 12, 12, 11,
@@ -251,6 +253,68 @@ def test_in_process_with_several_copies_is_refused_before_any_folder(cache, tmp_
     with pytest.raises(ValueError, match="in_process=True supports num_envs=1 only"):
         grid(cache, num_envs=2, in_process=True, work_dir=str(tmp_path))
     assert list(tmp_path.iterdir()) == []
+
+
+JEMALLOC = "/usr/lib/x86_64-linux-gnu/libjemalloc.so.2"
+
+
+def _preload_stand_in() -> str | None:
+    """A shared library that SUMO's worker does not load by itself: jemalloc where Debian's
+    ``libjemalloc2`` is installed, else torch's bundled OpenMP runtime (plain C)."""
+    import torch
+
+    for lib in (JEMALLOC, os.path.join(os.path.dirname(torch.__file__), "lib", "libgomp.so.1")):
+        if os.path.isfile(lib):
+            return lib
+    return None
+
+
+@pytest.mark.parametrize("bad, message", [
+    ("libjemalloc.so.2", "absolute path of an existing file"),
+    ("/nonexistent/libjemalloc.so.2", "absolute path of an existing file"),
+])
+def test_sumo_preload_must_name_an_existing_file(bad, message):
+    with pytest.raises(ValueError, match=message):
+        ATSCConfig(sumo_preload=bad)
+
+
+def test_sumo_preload_is_refused_in_process(tmp_path):
+    lib = tmp_path / "lib.so"
+    lib.write_bytes(b"")
+    with pytest.raises(ValueError, match="with in_process=True start this process under"):
+        ATSCConfig(sumo_preload=str(lib), in_process=True)
+
+
+def test_worker_environ_adds_the_preload_to_an_inherited_one():
+    parent = {"LD_PRELOAD": "/a/liba.so", "PYTHONPATH": "/p"}
+    env = worker_environ(parent, "/b/libb.so")
+    assert env["LD_PRELOAD"] == "/a/liba.so:/b/libb.so"
+    assert env["PYTHONPATH"].endswith(os.pathsep + "/p") and parent["LD_PRELOAD"] == "/a/liba.so"
+    assert "LD_PRELOAD" not in worker_environ({}, None)
+    assert worker_environ({}, "/b/libb.so")["LD_PRELOAD"] == "/b/libb.so"
+
+
+def test_worker_that_did_not_load_the_preload_raises(cache, tmp_path):
+    """ld.so skips a file it cannot preload with a message only; the pool must not go on
+    silently with another allocator than the config names."""
+    fake = tmp_path / "notalib.so"
+    fake.write_text("not a shared library\n")
+    folders = tmp_path / "work"
+    folders.mkdir()
+    with pytest.raises(WorkerError, match="did not load sumo_preload"):
+        grid(cache, sumo_preload=str(fake), work_dir=str(folders))
+    assert list(folders.iterdir()) == []
+
+
+@pytest.mark.parametrize("backend", ["libsumo", "traci"])
+def test_sumo_preload_is_loaded_into_the_worker(cache, backend):
+    lib = _preload_stand_in()
+    if lib is None:
+        pytest.skip("neither jemalloc nor torch's libgomp.so.1 found")
+    with grid(cache, sumo_preload=lib, backend=backend, episode_seconds=60) as env:
+        obs, _ = run(env, 12)
+        assert _maps_file(env._copies.pids[0], lib)
+    assert obs.shape[:2] == (13, 1) and np.isfinite(obs).all()
 
 
 def _monaco_two_episodes(churn: bool) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Literal
 
 from pydantic import Field, model_validator
@@ -58,6 +60,13 @@ class ATSCConfig(StrictModel):
             after one or two episodes). The default runs every copy in a worker process of its
             own, started without address randomisation (TraCI's SUMO server, the worker's
             child, inherits that).
+        sumo_preload: absolute path of a shared library preloaded (``LD_PRELOAD``, Linux) into
+            every SUMO worker and so into TraCI's SUMO server, not into this process; meant for
+            an allocator such as jemalloc (Debian's ``libjemalloc2``:
+            ``/usr/lib/x86_64-linux-gnu/libjemalloc.so.2``), with which SUMO steps faster
+            (``BENCHMARKS.md``). SUMO's trajectories depend on its heap, so the allocator is part
+            of a run's settings: set here, it is recorded in the run's config, and a worker that
+            did not load it raises. Added to any ``LD_PRELOAD`` the workers inherit.
         worker_timeout: seconds to wait for any worker reply before raising.
         sumo_args: extra command-line options passed to SUMO.
         default_seed: episode seed when ``reset()`` gets none (the reference's 12).
@@ -89,6 +98,7 @@ class ATSCConfig(StrictModel):
     work_dir: str | None = None
     detector_period: float = Field(86400.0, gt=0)
     in_process: bool = False
+    sumo_preload: str | None = None
     worker_timeout: float = Field(120.0, gt=0)
     sumo_args: tuple[str, ...] = ()
     default_seed: int = Field(12, ge=0)
@@ -104,7 +114,23 @@ class ATSCConfig(StrictModel):
             raise ValueError("episode_seconds must cover at least one control step")
         if self.scenario == "monaco" and (self.n_rows, self.n_cols) != (5, 5):
             raise ValueError("n_rows / n_cols apply to atsc_grid only")
+        if self.sumo_preload is not None:
+            self._check_preload(self.sumo_preload)
         return self
+
+    def _check_preload(self, lib: str) -> None:
+        """``sumo_preload`` must name an existing file and have a worker to go into."""
+        if not sys.platform.startswith("linux"):
+            raise ValueError("sumo_preload needs Linux (LD_PRELOAD)")
+        if self.in_process:
+            raise ValueError("sumo_preload goes into SUMO's worker process; with in_process=True "
+                             "start this process under LD_PRELOAD instead")
+        if not os.path.isabs(lib) or not os.path.isfile(lib):
+            raise ValueError(f"sumo_preload must be the absolute path of an existing file, "
+                             f"got {lib!r}")
+        if any(c in lib for c in " :"):
+            raise ValueError(f"sumo_preload cannot contain spaces or colons (LD_PRELOAD "
+                             f"separators): {lib!r}")
 
     @property
     def episode_steps(self) -> int:

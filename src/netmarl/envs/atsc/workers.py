@@ -27,7 +27,7 @@ import warnings
 import weakref
 from multiprocessing.connection import Connection
 from pathlib import Path
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from netmarl.envs.atsc.sim import SumoCopy
@@ -128,13 +128,32 @@ def _has_fixed_addresses(pid: int) -> bool:
         return False
 
 
+def worker_environ(parent: Mapping[str, str], preload: str | None) -> dict[str, str]:
+    """A worker's environment: ``parent``'s, with netmarl importable and ``preload`` (the
+    ``sumo_preload`` library, if any) added to the ``LD_PRELOAD`` it inherits."""
+    env = dict(parent)
+    src_root = str(Path(__file__).resolve().parents[3])  # the folder holding netmarl/
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (src_root, env.get("PYTHONPATH")) if p)
+    if preload:
+        env["LD_PRELOAD"] = ":".join(p for p in (env.get("LD_PRELOAD"), preload) if p)
+    return env
+
+
+def _maps_file(pid: int, path: str) -> bool:
+    """Whether process ``pid`` has the file ``path`` mapped (Linux ``/proc/PID/maps``)."""
+    target = os.path.realpath(path)
+    try:
+        lines = Path(f"/proc/{pid}/maps").read_text().splitlines()
+    except OSError:
+        return False
+    return any(line.split(maxsplit=5)[-1] == target for line in lines)
+
+
 def _launch(b: int, kwargs: dict[str, Any]) -> tuple[subprocess.Popen, Connection]:
     """Start worker ``b`` as a fresh interpreter and send it the copy's arguments."""
     mine, theirs = socket.socketpair()
     fd = theirs.fileno()
-    src_root = str(Path(__file__).resolve().parents[3])  # the folder holding netmarl/
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (src_root, env.get("PYTHONPATH")) if p)
+    env = worker_environ(os.environ, kwargs["cfg"].sumo_preload)
     code = f"from netmarl.envs.atsc.workers import worker_entry; worker_entry({fd})"
     linux = sys.platform.startswith("linux")
     proc = subprocess.Popen([sys.executable, "-c", code], pass_fds=(fd,), env=env,
@@ -194,6 +213,11 @@ class WorkerPool:
             self.conns.append(conn)
         for b in range(len(self.procs)):
             self._receive(b, "start")
+        preload = kwargs_list[0]["cfg"].sumo_preload if kwargs_list else None
+        for b, proc in enumerate(self.procs):  # ld.so skips a bad preload with a message only
+            if preload and not _maps_file(proc.pid, preload):
+                self._fail(b, "start", f"it did not load sumo_preload {preload} (not a shared "
+                                       f"library for this machine? see the worker's stderr)")
 
     @property
     def pids(self) -> list[int]:
