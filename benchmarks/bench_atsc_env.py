@@ -10,9 +10,9 @@ For each scenario it measures, in the same run:
 * the environment with uniformly random actions: B = 1 and 2, libsumo and TraCI. ``steps/s`` counts
   batched ``env.step`` calls; ``copy-steps/s`` = B x steps/s. Random signals congest the network
   more than the static programs, so SUMO itself runs slower than in the floor run; for the
-  in-process B = 1 libsumo run the script therefore also times the calls to SUMO's
-  ``simulation.step`` and reports ``sim_share``, the fraction of env time spent simulating (the
-  rest is the environment's own overhead).
+  B = 1 libsumo runs the script therefore also reads the time spent in SUMO's
+  ``simulation.step`` (the environment's ``sumo_step_wall_s``) and reports ``sim_share``, the
+  fraction of env time spent simulating (the rest is the environment's own overhead).
 
 With ``--train`` it also times NeurComm training (rollout + update, the paper's T_B = 120) on the
 same settings, as control steps per second over the second episode (the first warms up), and for
@@ -157,23 +157,27 @@ class CallTimer:
         self._originals = []
 
 
-class SumoStepTimer(CallTimer):
-    """Accumulates the wall time spent inside SUMO's ``simulation.step`` of an in-process
-    (libsumo, B = 1) environment (``seconds``); a no-op for worker or TraCI copies."""
+class SumoStepTimer:
+    """Wall seconds spent inside SUMO's stepping since :meth:`reset` (``seconds``), read from
+    the environment's own counter (``metrics()["sumo_step_wall_s"]``), so it works with SUMO
+    in this process or in its worker; active for libsumo at B = 1 only (a share of the wall
+    time means nothing for copies stepping in parallel, and TraCI's counter holds the round
+    trips)."""
 
     def __init__(self, env):
-        super().__init__()
-        copies = getattr(env._copies, "copies", None)
-        if copies and copies[0].handle.backend == "libsumo" and copies[0].handle.api:
-            self.wrap("sumo", copies[0].handle.api.simulation, "step")
+        self.env = env
+        self.active = env.num_envs == 1 and env.config.backend == "libsumo"
+        self.reset()
 
-    @property
-    def active(self) -> bool:
-        return "sumo" in self.spent
+    def _total(self) -> float:
+        return float(self.env.metrics()["sumo_step_wall_s"][0]) if self.active else 0.0
+
+    def reset(self) -> None:
+        self._start = self._total()
 
     @property
     def seconds(self) -> float:
-        return self.spent.get("sumo", 0.0)
+        return self._total() - self._start
 
 
 def env_run(scenario: str, seconds: int, num_envs: int, backend: str,
@@ -192,12 +196,12 @@ def env_run(scenario: str, seconds: int, num_envs: int, backend: str,
         for _ in range(env.spec.episode_steps):
             env.step(rng.integers(0, sizes, (num_envs, env.spec.n_agents)))
         wall = time.perf_counter() - t0
-        timer.restore()
+        share = timer.seconds / wall if timer.active else None
     finally:
         env.close()
     sps = env.spec.episode_steps / wall
     return {"wall_s": wall, "steps_per_s": sps, "copy_steps_per_s": sps * num_envs,
-            "sim_share": timer.seconds / wall if timer.active else None}
+            "sim_share": share}
 
 
 def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
@@ -212,7 +216,7 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     ``episodes``), so eager and compiled runs are measured on the same stretch. ``before_each``
     runs before each timed episode and its dict joins that episode's entry (the floor run, so
     floor and training alternate and share the machine's drift).
-    For the in-process libsumo run it also reports ``sim_share``, the fraction of the timed
+    For libsumo at B = 1 it also reports ``sim_share``, the fraction of the timed
     wall time spent inside SUMO's ``simulation.step`` on the traffic the training itself
     makes: ``1 / sim_share`` is training's cost over SUMO alone *on the same traffic*, which
     separates netmarl's own work (environment, networks, update) from how congested the policy
@@ -230,7 +234,7 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     and half-step).
 
     ``in_process``: the environment's option (None: its default, a worker process;
-    ``sim_share`` and ``static_signals`` need True). ``sumo_preload``: the environment's option
+    ``static_signals`` needs True). ``sumo_preload``: the environment's option
     of that name (a library preloaded into SUMO's worker), for a fresh NeurComm.
     """
     from netmarl.train import Trainer, resolve_config
@@ -283,7 +287,6 @@ def train_run(scenario: str, seconds: int, num_envs: int, backend: str,
     except Exception as err:  # report, do not hide, a failing algorithm
         return {"error": f"{type(err).__name__}: {err}"}
     finally:
-        timer.restore()
         trainer.close()
     keys = ("wall_s", "train_steps_per_s") + (("sim_share",) if timer.active else ())
     median = {k: float(np.median([e[k] for e in episodes])) for k in keys}
@@ -478,8 +481,8 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
     ``compiled_only``: skip the eager cases. Under ``LD_PRELOAD`` (see :func:`preload`) each
     pair also runs the stock floor, and the rows carry ``vs_stock_floor`` beside ``vs_floor``
     (the floor with the same library preloaded). ``worker``: SUMO in the default worker process
-    instead of this one (the path users get; SUMO's stepping is not timed there, so the rows have
-    no ``vs_own_traffic``). ``sumo_preload`` (with ``worker``): the environment's option, a
+    instead of this one (the path users get; the worker times SUMO's stepping itself).
+    ``sumo_preload`` (with ``worker``): the environment's option, a
     library such as jemalloc preloaded into SUMO's worker only; ``vs_floor`` stays the stock
     floor's, and each pair also runs the floor with the library preloaded
     (``vs_preloaded_floor``)."""
@@ -507,7 +510,7 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
         if "error" in train:
             raise RuntimeError(f"{scenario} training failed: {train['error']}")
         vs_floor = [e["floor_steps_per_s"] / e["train_steps_per_s"] for e in train["episodes"]]
-        vs_own = [] if worker else [1 / e["sim_share"] for e in train["episodes"]]
+        vs_own = [1 / e["sim_share"] for e in train["episodes"]]
         row = {"scenario": scenario, "compiled": compiled, "from_run": from_run,
                "static_signals": static_signals, "in_process": not worker,
                "sumo_preload": sumo_preload,
@@ -517,9 +520,8 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
                "vs_floor": float(np.median(vs_floor)), "vs_floor_range": [min(vs_floor),
                                                                           max(vs_floor)],
                "train": train}
-        if vs_own:
-            row.update(vs_own_traffic=float(np.median(vs_own)),
-                       vs_own_traffic_range=[min(vs_own), max(vs_own)])
+        row.update(vs_own_traffic=float(np.median(vs_own)),
+                   vs_own_traffic_range=[min(vs_own), max(vs_own)])
         if preload():
             vs_stock = [e["stock_floor_steps_per_s"] / e["train_steps_per_s"]
                         for e in train["episodes"]]
@@ -532,7 +534,7 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
                        vs_preloaded_floor_range=[min(vs_pre), max(vs_pre)])
         mode = "compiled" if compiled else "eager"
         own = (f", {row['vs_own_traffic']:.2f}x SUMO's own stepping "
-               f"({min(vs_own):.2f}-{max(vs_own):.2f})" if vs_own else ", SUMO in a worker")
+               f"({min(vs_own):.2f}-{max(vs_own):.2f})" + (" in a worker" if worker else ""))
         print(f"{from_run or scenario:12s} {mode:8s} floor {row['floor_steps_per_s']:6.1f} "
               f"steps/s, training {row['train_steps_per_s']:6.1f}: {row['vs_floor']:.2f}x the "
               f"floor's time ({min(vs_floor):.2f}-{max(vs_floor):.2f}){own}; medians of {reps}",
@@ -665,7 +667,7 @@ def main() -> None:
                         help="with --target: skip the eager training cases")
     parser.add_argument("--worker", action="store_true",
                         help="with --target: SUMO in the default worker process instead of "
-                        "this one (the path users get; no SUMO-share figure)")
+                        "this one (the path users get)")
     parser.add_argument("--sumo-preload", metavar="LIB", default=None,
                         help="with --target --worker: preload LIB (for example "
                         "/usr/lib/x86_64-linux-gnu/libjemalloc.so.2) into SUMO's worker only "

@@ -1,6 +1,6 @@
 """Run the benchmark suite and write ``benchmarks/results/*.json`` and ``BENCHMARKS.md``.
 
-``make bench-quick`` (a few minutes) or ``make bench`` (full, about an hour and a quarter). The
+``make bench-quick`` (a few minutes) or ``make bench`` (full, about an hour and a half). The
 SUMO part runs ``benchmarks/bench_atsc_env.py`` in a subprocess; the training part is
 ``benchmarks/bench_training.py``.
 """
@@ -69,6 +69,19 @@ def run_atsc_target(static_signals: bool) -> dict | None:
 
 #: the allocator that ``run_atsc_allocator`` compares with glibc's (Debian's ``libjemalloc2``)
 JEMALLOC = Path("/usr/lib/x86_64-linux-gnu/libjemalloc.so.2")
+
+
+def run_atsc_target_worker(preload: bool) -> dict | None:
+    """The ATSC target on the default path (SUMO in a worker process), compiled, 3 pairs per
+    scenario; with ``preload``, jemalloc in SUMO's worker (``env.sumo_preload``), if installed."""
+    flags = ["--target", "--compiled-only", "--worker", "--reps", "3"]
+    if preload and not JEMALLOC.is_file():
+        print(f"ATSC target with jemalloc skipped: {JEMALLOC} not installed")
+        return None
+    name = "atsc_target_worker_jemalloc.json" if preload else "atsc_target_worker.json"
+    flags += ["--sumo-preload", str(JEMALLOC)] if preload else []
+    return run_atsc_script(flags + ["--out", str(HERE / "results" / name)], name,
+                           "ATSC target benchmark (worker)")
 
 
 def run_atsc_allocator() -> dict | None:
@@ -221,6 +234,9 @@ def targets_markdown(res: dict) -> list[str]:
         if res.get("atsc_target_static"):
             lines += atsc_target_rows(res["atsc_target_static"]["rows"],
                                       " on the floor's traffic (static programs kept)")
+        for key in ("atsc_target_worker", "atsc_target_worker_jemalloc"):
+            if res.get(key):
+                lines += atsc_target_rows(res[key]["rows"], "")
     elif atsc:
         for r in atsc["env"]:
             train = (r.get("train") or {}).get("train_steps_per_s")
@@ -266,12 +282,22 @@ def atsc_target_rows(rows: list[dict], traffic: str) -> list[str]:
     lines = []
     for r in rows:
         mode = "compiled" if r["compiled"] else "eager"
+        if not r.get("in_process", True):
+            mode += ", SUMO in a worker"
+        if r.get("sumo_preload"):
+            mode += f" with `{Path(r['sumo_preload']).name}`"
         pairs = len(r["train"].get("episodes", [None]))
         lines.append(f"| {r['scenario']} training at B = 1 ({mode}){traffic} within 1.3x of "
                      f"SUMO alone | {r['train_steps_per_s']:.1f} steps/s vs "
                      f"{r['floor_steps_per_s']:.1f}, median of {pairs} | "
                      f"{span(r, 'vs_floor')} the floor's time | "
                      f"{'yes' if r['vs_floor'] <= 1.3 else 'no'} |")
+        if r.get("vs_preloaded_floor"):
+            lines.append(f"| {r['scenario']} training ({mode}) over SUMO alone with the same "
+                         f"library (diagnostic) | | {span(r, 'vs_preloaded_floor')} that floor's "
+                         f"time | {'yes' if r['vs_preloaded_floor'] <= 1.3 else 'no'} |")
+        if "vs_own_traffic" not in r:  # SUMO in a worker: its stepping is not timed
+            continue
         lines.append(f"| {r['scenario']} training ({mode}){traffic} over SUMO's own stepping in "
                      f"the same run (diagnostic) | SUMO {1 / r['vs_own_traffic']:.0%} of "
                      f"training time | {span(r, 'vs_own_traffic')} SUMO's time | "
@@ -450,7 +476,7 @@ def atsc_markdown(atsc: dict) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description="netmarl benchmark suite")
     parser.add_argument("--quick", action="store_true",
-                        help="a few minutes instead of about an hour and a quarter")
+                        help="a few minutes instead of about an hour and a half")
     parser.add_argument("--no-atsc", action="store_true", help="skip the SUMO benchmarks")
     parser.add_argument("--render", metavar="JSON", help="only rewrite BENCHMARKS.md and "
                         "scaling.png from a saved suite result (with the current "
@@ -476,6 +502,9 @@ def main() -> None:
     for static in (False, True):
         key = "atsc_target_static" if static else "atsc_target"
         res[key] = None if args.no_atsc or args.quick else run_atsc_target(static)
+    for preload in (False, True):
+        key = "atsc_target_worker_jemalloc" if preload else "atsc_target_worker"
+        res[key] = None if args.no_atsc or args.quick else run_atsc_target_worker(preload)
     res["atsc_breakdown"] = None if args.no_atsc or args.quick else run_atsc_breakdown()
     res["atsc_allocator"] = None if args.no_atsc or args.quick else run_atsc_allocator()
     res["atsc_process"] = None if args.no_atsc or args.quick else run_atsc_process()

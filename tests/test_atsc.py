@@ -212,6 +212,23 @@ def test_first_obs_zero_and_short_episode(cache):
             env.step(cycle_actions(env, 0))
 
 
+@pytest.mark.parametrize("in_process", [False, True])
+def test_sumo_stepping_time_is_counted_where_sumo_runs(cache, in_process):
+    """``sumo_step_wall_s`` grows with every step, in the worker as in this process, and stays
+    below the wall time of the steps that contain it."""
+    with grid(cache, episode_seconds=300, in_process=in_process, autoreset=False) as env:
+        env.reset(seed=5)
+        start = env.metrics()["sumo_step_wall_s"][0]
+        t0 = time.perf_counter()
+        counted = []
+        for t in range(30):
+            env.step(cycle_actions(env, t))
+            counted.append(env.metrics()["sumo_step_wall_s"][0])
+        wall = time.perf_counter() - t0
+    steps = np.diff([start] + counted)
+    assert (steps > 0).all() and counted[-1] - start < wall
+
+
 @pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
 def test_libsumo_and_traci_identical(cache, scenario):
     kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}

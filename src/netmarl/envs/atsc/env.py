@@ -175,10 +175,12 @@ class ATSCEnv(BatchedEnv):
 
     def metrics(self) -> dict[str, np.ndarray]:
         """Per copy ``[B]``: ``step``, ``sim_time`` (s), ``vehicles`` in the network, ``queue``
-        (mean reward-halting count per state entry) and ``wave`` (mean observation entry)."""
+        (mean reward-halting count per state entry), ``wave`` (mean observation entry) and,
+        for profiling, ``sumo_step_wall_s``: wall seconds the copy has spent inside SUMO's
+        stepping since the environment started (in its worker; TraCI: the round trips)."""
         self._check_open()
         out = self._copies.call("metrics")
-        keys = ("sim_time", "vehicles", "queue", "wave")
+        keys = ("sim_time", "vehicles", "queue", "wave", "sumo_step_wall_s")
         res = {k: np.array([out[b][k] for b in range(self.num_envs)]) for k in keys}
         return {"step": self._t.copy(), **res}
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import tempfile
+import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,8 +61,6 @@ def sumo_binary(gui: bool = False) -> str:
 
 def _start_traci(cmd: list[str], err_file: str, tries: int = 3) -> Any:
     """Start a SUMO server on a free port and connect, polling every 20 ms (no 1 s sleeps)."""
-    import time
-
     from sumolib.miscutils import getFreeSocketPort
     from traci.connection import Connection
 
@@ -176,6 +175,7 @@ class SumoCopy:
         if self.wait:
             self.zero_obs = np.zeros((N, 2 * S), dtype=np.float32)
         self.trips: list[dict[str, Any]] = []
+        self.stepping_seconds = 0.0  # wall time inside SUMO's stepping since built (profiling)
 
     # ------------------------------------------------------------------ episodes
     def _args(self, seed: int) -> list[str]:
@@ -252,15 +252,19 @@ class SumoCopy:
     def _advance(self, seconds: int) -> None:
         if seconds <= 0:
             return
-        sim = self.handle.api.simulation
+        sim, clock = self.handle.api.simulation, time.perf_counter
         if self.record:
             for _ in range(seconds):
+                start = clock()
                 sim.step()
+                self.stepping_seconds += clock() - start
                 self.time += 1
                 self._record_second()
         else:
             self.time += seconds
+            start = clock()
             sim.step(float(self.time))
+            self.stepping_seconds += clock() - start
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One control step with ``actions [N]``; returns ``obs [N, S_max]``, ``reward [N]``."""
@@ -375,14 +379,16 @@ class SumoCopy:
         return out
 
     def metrics(self) -> dict[str, float]:
-        """Current scalars: simulated time, vehicles in the network, mean link queue and wave."""
+        """Current scalars: simulated time, vehicles in the network, mean link queue and wave,
+        and the wall seconds spent inside SUMO's stepping since this copy was built."""
         vehicles = self.handle.api.vehicle.getIDCount() if self.handle.api is not None else 0
         lay = self.layout
         per_link = np.minimum(self.last_halting, lay.reward_cap) @ lay.reward_weight  # [N]
         n_entries = float(sum(lay.obs_sizes))
         return {"sim_time": float(self.time), "vehicles": float(vehicles),
                 "queue": float(per_link.sum() / n_entries),
-                "wave": self.last_wave_sum / n_entries}
+                "wave": self.last_wave_sum / n_entries,
+                "sumo_step_wall_s": self.stepping_seconds}
 
     def close(self) -> None:
         try:
