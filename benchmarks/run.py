@@ -293,9 +293,11 @@ def atsc_target_rows(rows: list[dict], traffic: str) -> list[str]:
                      f"{span(r, 'vs_floor')} the floor's time | "
                      f"{'yes' if r['vs_floor'] <= 1.3 else 'no'} |")
         if r.get("vs_preloaded_floor"):
+            floor = np.median([e["preloaded_floor_steps_per_s"] for e in r["train"]["episodes"]])
             lines.append(f"| {r['scenario']} training ({mode}) over SUMO alone with the same "
-                         f"library (diagnostic) | | {span(r, 'vs_preloaded_floor')} that floor's "
-                         f"time | {'yes' if r['vs_preloaded_floor'] <= 1.3 else 'no'} |")
+                         f"library (diagnostic) | {r['train_steps_per_s']:.1f} steps/s vs "
+                         f"{floor:.1f} | {span(r, 'vs_preloaded_floor')} that floor's time | "
+                         f"{'yes' if r['vs_preloaded_floor'] <= 1.3 else 'no'} |")
         if "vs_own_traffic" not in r:  # SUMO in a worker: its stepping is not timed
             continue
         lines.append(f"| {r['scenario']} training ({mode}){traffic} over SUMO's own stepping in "
