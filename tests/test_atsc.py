@@ -289,10 +289,18 @@ def _preload_stand_in() -> str | None:
 @pytest.mark.parametrize("bad, message", [
     ("libjemalloc.so.2", "absolute path of an existing file"),
     ("/nonexistent/libjemalloc.so.2", "absolute path of an existing file"),
+    ("/usr/lib/a.so /usr/lib/b.so", "absolute path of an existing file"),
 ])
 def test_sumo_preload_must_name_an_existing_file(bad, message):
     with pytest.raises(ValueError, match=message):
         ATSCConfig(sumo_preload=bad)
+
+
+def test_sumo_preload_with_an_ld_preload_separator_is_refused(tmp_path):
+    lib = tmp_path / "a:b.so"
+    lib.write_bytes(b"")
+    with pytest.raises(ValueError, match="cannot contain spaces or colons"):
+        ATSCConfig(sumo_preload=str(lib))
 
 
 def test_sumo_preload_is_refused_in_process(tmp_path):

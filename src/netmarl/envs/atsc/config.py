@@ -6,7 +6,7 @@ import os
 import sys
 from typing import Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from netmarl.config import StrictModel
 
@@ -114,23 +114,24 @@ class ATSCConfig(StrictModel):
             raise ValueError("episode_seconds must cover at least one control step")
         if self.scenario == "monaco" and (self.n_rows, self.n_cols) != (5, 5):
             raise ValueError("n_rows / n_cols apply to atsc_grid only")
-        if self.sumo_preload is not None:
-            self._check_preload(self.sumo_preload)
-        return self
-
-    def _check_preload(self, lib: str) -> None:
-        """``sumo_preload`` must name an existing file and have a worker to go into."""
-        if not sys.platform.startswith("linux"):
-            raise ValueError("sumo_preload needs Linux (LD_PRELOAD)")
-        if self.in_process:
+        if self.sumo_preload is not None and self.in_process:
             raise ValueError("sumo_preload goes into SUMO's worker process; with in_process=True "
                              "start this process under LD_PRELOAD instead")
+        return self
+
+    @field_validator("sumo_preload")
+    @classmethod
+    def _check_preload(cls, lib: str | None) -> str | None:
+        """An existing file named by an absolute path that ``LD_PRELOAD`` can carry (Linux)."""
+        if lib is None:
+            return lib
+        if not sys.platform.startswith("linux"):
+            raise ValueError("sumo_preload needs Linux (LD_PRELOAD)")
         if not os.path.isabs(lib) or not os.path.isfile(lib):
-            raise ValueError(f"sumo_preload must be the absolute path of an existing file, "
-                             f"got {lib!r}")
+            raise ValueError("must be the absolute path of an existing file")
         if any(c in lib for c in " :"):
-            raise ValueError(f"sumo_preload cannot contain spaces or colons (LD_PRELOAD "
-                             f"separators): {lib!r}")
+            raise ValueError("cannot contain spaces or colons (LD_PRELOAD separators)")
+        return lib
 
     @property
     def episode_steps(self) -> int:
