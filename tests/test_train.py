@@ -150,3 +150,31 @@ def test_play_samples_when_asked_and_takes_the_arg_max_by_default():
     sampled = rewards(greedy=False, generator=torch.Generator().manual_seed(0))
     assert sampled == rewards(greedy=False, generator=torch.Generator().manual_seed(0))
     assert sampled != rewards()
+
+
+@pytest.fixture
+def restore_torch_settings():
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    yield
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(deterministic)
+
+
+@pytest.mark.parametrize("compile_, threads, expected", [
+    (True, 2, True), (True, 1, False), (False, 2, False)])
+def test_compiled_training_on_several_threads_turns_deterministic_algorithms_on(
+        restore_torch_settings, compile_, threads, expected):
+    """Compiled with several threads, inductor's scatter-adds are atomic and the update's sums
+    come in another order every run (ATSC Grid, probed twice: other parameters after the first
+    update); deterministic algorithms keep them in order. Other settings are left as they are."""
+    from netmarl.train import Trainer
+
+    torch.use_deterministic_algorithms(False)
+    over = {"num_envs": 1, "compile": compile_, "torch_threads": threads,
+            "log_test_episodes": False}
+    trainer = Trainer(resolve_config("cacc_catchup", "neurcomm", over))
+    try:
+        assert torch.are_deterministic_algorithms_enabled() is expected
+        assert torch.get_num_threads() == threads
+    finally:
+        trainer.close()

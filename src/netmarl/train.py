@@ -58,7 +58,9 @@ class TrainConfig(StrictModel):
     max_env_restarts: int = Field(
         3, ge=0, description="consecutive simulator failures (a SUMO worker died) survived by "
         "restarting every copy's episode; one more stops training (0: stop at the first)")
-    torch_threads: int = Field(1, ge=1, description="torch intra-op threads")
+    torch_threads: int = Field(1, ge=1, description="torch intra-op threads (with compile and "
+                               "more than one, torch's deterministic algorithms are turned on "
+                               "for the process, so that runs repeat)")
     episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
     reuse_rollout_graph: bool | None = Field(
         None, description="train on the rollout's own autograd graph instead of recomputing the "
@@ -201,6 +203,13 @@ class Trainer:
     def __init__(self, config: TrainConfig, progress: bool = False):
         self.config = cfg = config
         torch.set_num_threads(cfg.torch_threads)
+        if cfg.compile and cfg.torch_threads > 1:
+            # inductor writes a scatter-add (the backward of the neighbour gathers) with atomic
+            # adds in a parallel loop, so with several threads the update's sums come in
+            # another order every run (ATSC Grid: parameters differed after the first update).
+            # Deterministic algorithms make inductor keep those writes in order. Process-wide,
+            # like the thread count.
+            torch.use_deterministic_algorithms(True)
         self.progress = progress
         B = cfg.num_envs
         self.env = make(cfg.scenario, num_envs=B, mode="train", **cfg.env)
