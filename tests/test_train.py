@@ -165,8 +165,8 @@ def restore_torch_settings():
 def test_compiled_training_on_several_threads_turns_deterministic_algorithms_on(
         restore_torch_settings, compile_, threads, expected):
     """Compiled with several threads, inductor's scatter-adds are atomic and the update's sums
-    come in another order every run (ATSC Grid, probed twice: other parameters after the first
-    update); deterministic algorithms keep them in order. Other settings are left as they are."""
+    come in another order every run (ATSC Grid: four runs, four parameter digests after the
+    first update); deterministic algorithms keep them in order. Other settings stay as they are."""
     from netmarl.train import Trainer
 
     torch.use_deterministic_algorithms(False)
