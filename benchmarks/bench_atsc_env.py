@@ -27,8 +27,8 @@ time the stock floor (the ``sumo`` binary without it); ``--target --worker --sum
 preloads LIB into SUMO's worker only (the environment's ``sumo_preload``) and times the floor
 both ways. ``--process-pairs`` times compiled B = 1 training with SUMO in a worker process (the
 environment's default, reproducible) against SUMO in this process (``in_process=True``),
-alternating in fresh processes. Every other B = 1 figure here
-runs SUMO in this process, as in every suite before the default changed.
+alternating in fresh processes. Apart from ``--worker`` and ``--process-pairs``, every B = 1
+figure here runs SUMO in this process, as in every suite before the default changed.
 
 Usage::
 
@@ -65,6 +65,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from pydantic import ValidationError
 
 from netmarl.envs import make
 from netmarl.envs.atsc.config import SCENARIO_DEFAULTS, ATSCConfig
@@ -482,10 +483,9 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
     pair also runs the stock floor, and the rows carry ``vs_stock_floor`` beside ``vs_floor``
     (the floor with the same library preloaded). ``worker``: SUMO in the default worker process
     instead of this one (the path users get; the worker times SUMO's stepping itself).
-    ``sumo_preload`` (with ``worker``): the environment's option, a
-    library such as jemalloc preloaded into SUMO's worker only; ``vs_floor`` stays the stock
-    floor's, and each pair also runs the floor with the library preloaded
-    (``vs_preloaded_floor``)."""
+    ``sumo_preload`` (with ``worker``): the environment's option, a library such as jemalloc
+    preloaded into SUMO's worker only; ``vs_floor`` stays the stock floor's, and each pair also
+    runs the floor with the library preloaded (``vs_preloaded_floor``)."""
     from netmarl.runs import RunDir
 
     # the scenario from each run's config (train_run loads its checkpoint)
@@ -686,9 +686,11 @@ def main() -> None:
         if args.sumo_preload and not (args.worker and not args.from_run and not preload()):
             parser.error("--sumo-preload needs --worker, a fresh NeurComm (no --from-run) and "
                          "no LD_PRELOAD on this process")
-        if args.sumo_preload and not (os.path.isabs(args.sumo_preload)
-                                      and os.path.isfile(args.sumo_preload)):
-            parser.error(f"--sumo-preload: no such library (absolute path): {args.sumo_preload}")
+        if args.sumo_preload:  # the environment's own check, before any floor runs
+            try:
+                ATSCConfig(sumo_preload=args.sumo_preload)
+            except ValidationError as err:
+                parser.error(f"--sumo-preload: {err.errors()[0]['msg']}")
         name = ("atsc_target_trained.json" if args.from_run else
                 "atsc_target_static.json" if args.static_signals else "atsc_target.json")
         target_run(args.out or RESULTS.with_name(name), args.from_run, args.static_signals,
