@@ -160,10 +160,11 @@ def restore_torch_settings():
     torch.use_deterministic_algorithms(deterministic)
 
 
-@pytest.mark.parametrize("compile_, threads, expected", [
-    (True, 2, True), (True, 1, False), (False, 2, False)])
+@pytest.mark.parametrize("compile_, threads, update_threads, expected", [
+    (True, 2, None, True), (True, 1, None, False), (False, 2, None, False), (True, 1, 2, True),
+    (False, 1, 2, False)])
 def test_compiled_training_on_several_threads_turns_deterministic_algorithms_on(
-        restore_torch_settings, compile_, threads, expected):
+        restore_torch_settings, compile_, threads, update_threads, expected):
     """Compiled with several threads, inductor's scatter-adds are atomic and the update's sums
     come in another order every run (ATSC Grid: four runs, four parameter digests after the
     first update); deterministic algorithms keep them in order. Other settings stay as they are."""
@@ -171,10 +172,52 @@ def test_compiled_training_on_several_threads_turns_deterministic_algorithms_on(
 
     torch.use_deterministic_algorithms(False)
     over = {"num_envs": 1, "compile": compile_, "torch_threads": threads,
-            "log_test_episodes": False}
+            "update_threads": update_threads, "log_test_episodes": False}
     trainer = Trainer(resolve_config("cacc_catchup", "neurcomm", over))
     try:
         assert torch.are_deterministic_algorithms_enabled() is expected
         assert torch.get_num_threads() == threads
     finally:
         trainer.close()
+
+
+def test_the_update_runs_on_update_threads_and_acting_keeps_torch_threads(restore_torch_settings):
+    from netmarl.algos.a2c import NumericalError
+    from netmarl.train import Trainer
+
+    over = {"num_envs": 1, "torch_threads": 1, "update_threads": 2, "a2c.batch_size": 5,
+            "log_test_episodes": False}
+    trainer = Trainer(resolve_config("cacc_catchup", "neurcomm", over))
+    seen = {"act": set(), "update": []}
+    act, update = trainer.policy.act, trainer.learner.update
+
+    def counting_act(*args, **kwargs):
+        seen["act"].add(torch.get_num_threads())
+        return act(*args, **kwargs)
+
+    def counting_update(*args, **kwargs):
+        seen["update"].append(torch.get_num_threads())
+        return update(*args, **kwargs)
+
+    trainer.policy.act, trainer.learner.update = counting_act, counting_update
+    try:
+        trainer.iteration()
+        trainer.iteration()
+        assert seen == {"act": {1}, "update": [2, 2]}
+        assert torch.get_num_threads() == 1
+
+        def failing_update(*args, **kwargs):
+            raise NumericalError("loss is nan")
+
+        trainer.learner.update = failing_update
+        with pytest.raises(NumericalError):
+            trainer.iteration()
+        assert torch.get_num_threads() == 1  # restored on the way out
+    finally:
+        trainer.close()
+
+
+def test_update_threads_below_one_is_a_one_line_error():
+    with pytest.raises(ConfigError, match="update_threads") as err:
+        resolve_config("cacc_catchup", "ia2c", {"update_threads": 0})
+    assert "\n" not in str(err.value)

@@ -11,7 +11,8 @@ import copy
 import os
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -61,6 +62,10 @@ class TrainConfig(StrictModel):
     torch_threads: int = Field(1, ge=1, description="torch intra-op threads (with compile and "
                                "more than one, torch's deterministic algorithms are turned on "
                                "for the process, so that runs repeat)")
+    update_threads: int | None = Field(
+        None, ge=1, description="intra-op threads for the update alone (None: torch_threads); "
+        "acting is a chain of small products that more threads slow down, the update a large "
+        "batched pass that they speed up; the deterministic switch counts these threads too")
     episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
     reuse_rollout_graph: bool | None = Field(
         None, description="train on the rollout's own autograd graph instead of recomputing the "
@@ -190,6 +195,24 @@ def _stack_tracked(steps: list[Evaluated]) -> Evaluated:
                      cat([s.value for s in steps]), aux)
 
 
+@contextmanager
+def _intra_op_threads(n: int) -> Iterator[None]:
+    """Run the block on ``n`` torch intra-op threads, then restore the process's count.
+
+    Compiled code takes its thread count when it is generated, so a graph first run inside the
+    block keeps ``n`` threads for good and one first run outside keeps the outer count.
+    """
+    outer = torch.get_num_threads()
+    if n == outer:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(outer)
+
+
 class Trainer:
     """Train one (scenario, algorithm, seed) run.
 
@@ -203,7 +226,8 @@ class Trainer:
     def __init__(self, config: TrainConfig, progress: bool = False):
         self.config = cfg = config
         torch.set_num_threads(cfg.torch_threads)
-        if cfg.compile and cfg.torch_threads > 1:
+        self._update_threads = cfg.update_threads or cfg.torch_threads
+        if cfg.compile and max(cfg.torch_threads, self._update_threads) > 1:
             # inductor writes a scatter-add (the backward of the neighbour gathers) with atomic
             # adds in a parallel loop, so with several threads the update's sums come in
             # another order every run (ATSC Grid: parameters differed after the first update).
@@ -297,7 +321,8 @@ class Trainer:
         ended = self._collect_with_restarts()
         lr = self.learner.set_progress(self.env_steps)
         batch = self.buffer.batch(self._bootstrap, self._start_state)
-        self._last_logs = self.learner.update(batch, self.env_steps, self._tracked)
+        with _intra_op_threads(self._update_threads):
+            self._last_logs = self.learner.update(batch, self.env_steps, self._tracked)
         self._tracked = None
         self._last_logs["lr"] = lr
         self.updates += 1
