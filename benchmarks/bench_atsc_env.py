@@ -27,8 +27,11 @@ time the stock floor (the ``sumo`` binary without it); ``--target --worker --sum
 preloads LIB into SUMO's worker only (the environment's ``sumo_preload``) and times the floor
 both ways. ``--process-pairs`` times compiled B = 1 training with SUMO in a worker process (the
 environment's default, reproducible) against SUMO in this process (``in_process=True``),
-alternating in fresh processes. Apart from ``--worker`` and ``--process-pairs``, every B = 1
-figure here runs SUMO in this process, as in every suite before the default changed.
+alternating in fresh processes. ``--thread-pairs N`` times the same training (SUMO in its
+worker) with one torch thread and with the update on N threads (``update_threads``), alternating
+in fresh processes, and compares netmarl's own time per step (everything but SUMO's stepping).
+Apart from ``--worker``, ``--process-pairs`` and ``--thread-pairs``, every B = 1 figure here runs
+SUMO in this process, as in every suite before the default changed.
 
 Usage::
 
@@ -46,6 +49,7 @@ Usage::
     python benchmarks/bench_atsc_env.py --breakdown        # training's time per step by part
     python benchmarks/bench_atsc_env.py --allocator-pairs /usr/lib/x86_64-linux-gnu/libjemalloc.so.2
     python benchmarks/bench_atsc_env.py --process-pairs    # the worker's cost at B = 1
+    python benchmarks/bench_atsc_env.py --thread-pairs 2   # the update on two threads
 
 Prints a table and writes ``benchmarks/results/atsc_env.json``.
 """
@@ -62,7 +66,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 from pydantic import ValidationError
@@ -555,17 +559,21 @@ def target_run(out: Path, from_runs: list[str], static_signals: bool = False,
     print(f"wrote {out}")
 
 
-def process_run(scenario: str, in_process: bool, episodes: int = 2) -> dict:
+def process_run(scenario: str, in_process: bool, episodes: int = 2,
+                update_threads: int | None = None) -> dict:
     """Compiled NeurComm training at B = 1 with SUMO in this process or in the default worker
     process: ms per control step over ``episodes`` timed episodes after a warm-up episode, the
     part spent in ``env.step`` (SUMO with the environment's own work, plus the worker's round
-    trip), and the trained parameters' digest."""
+    trip), the part inside SUMO's stepping (``sumo_step``) and the rest (``netmarl``: everything
+    but SUMO's stepping), and the trained parameters' digest. ``update_threads``: the training
+    option of that name (None: one thread throughout)."""
     from netmarl.train import Trainer, resolve_config
 
     cfg = resolve_config(scenario, "neurcomm", {"num_envs": 1, "env.in_process": in_process,
-                                                "compile": True})
+                                                "compile": True,
+                                                "update_threads": update_threads})
     trainer = Trainer(cfg)
-    timer = CallTimer()
+    timer, sumo = CallTimer(), SumoStepTimer(trainer.env)
     iters = trainer.env.spec.episode_steps // cfg.a2c.batch_size
     steps = iters * cfg.a2c.batch_size
     rows = []
@@ -573,19 +581,52 @@ def process_run(scenario: str, in_process: bool, episodes: int = 2) -> dict:
         timer.wrap("env_step", trainer.env, "step")
         for episode in range(episodes + 1):
             timer.reset()
+            sumo.reset()
             t0 = time.perf_counter()
             for _ in range(iters):
                 trainer.iteration()
             if episode:  # the first episode warms up (and compiles)
-                rows.append({"total": 1e3 * (time.perf_counter() - t0) / steps,
-                             "env_step": 1e3 * timer.spent["env_step"] / steps})
+                total = 1e3 * (time.perf_counter() - t0) / steps
+                rows.append({"total": total, "env_step": 1e3 * timer.spent["env_step"] / steps,
+                             "sumo_step": 1e3 * sumo.seconds / steps,
+                             "netmarl": total - 1e3 * sumo.seconds / steps})
         digest = params_digest(trainer.policy)
     finally:
         timer.restore()
         trainer.close()
-    return {"scenario": scenario, "in_process": in_process,
+    return {"scenario": scenario, "in_process": in_process, "update_threads": update_threads,
             "ms_per_step": {k: float(np.median([r[k] for r in rows])) for k in rows[0]},
             "episodes": rows, "params_sha256": digest}
+
+
+def fresh_process_pairs(reps: int, sides: dict[str, list[str]]
+                        ) -> Iterator[tuple[int, str, dict[str, dict]]]:
+    """:func:`process_run` once per side in a fresh process of its own, ``reps`` pairs of both
+    scenarios, the order flipping every pair. ``sides``: name -> the ``--process-one``
+    arguments after the scenario. Yields ``(pair, scenario, {name: result})``."""
+    first, second = sides
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep, scenario, order in alternating_pairs(reps, first, second):
+            res = {}
+            for name in order:
+                part = Path(tmp) / "run.json"
+                subprocess.run([sys.executable, __file__, "--process-one", scenario,
+                                *sides[name], "--out", str(part)],
+                               check=True, stdout=subprocess.DEVNULL)
+                res[name] = json.loads(part.read_text())
+            yield rep, scenario, res
+
+
+def write_pairs(out: Path, rows: list[dict], ratio: str, extra: dict | None = None) -> None:
+    """The pairs' rows and the per-scenario median of the rows' ``ratio`` key, to ``out``."""
+    summary = {f"{s}_{ratio}_median": float(np.median(
+        [r[ratio] for r in rows if r["scenario"] == s])) for s in SCENARIOS}
+    out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                               "sumo_version": sumo_version(), "cpus": os.cpu_count(),
+                               "preload": preload(), **(extra or {}), **summary,
+                               "rows": rows}, indent=2) + "\n")
+    print(json.dumps(summary, indent=1))
+    print(f"wrote {out}")
 
 
 def process_pairs(out: Path, reps: int = 2) -> None:
@@ -594,31 +635,39 @@ def process_pairs(out: Path, reps: int = 2) -> None:
     costs. Per pair the worker's time over the in-process time and both parameter digests (the
     in-process ones may differ between runs: ``ATSCConfig.in_process``)."""
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for rep, scenario, order in alternating_pairs(reps, False, True):
-            res = {}
-            for here in order:
-                part = Path(tmp) / "run.json"
-                subprocess.run([sys.executable, __file__, "--process-one", scenario,
-                                "here" if here else "worker", "--out", str(part)],
-                               check=True, stdout=subprocess.DEVNULL)
-                res["in_process" if here else "worker"] = json.loads(part.read_text())
-            wk, ip = res["worker"]["ms_per_step"], res["in_process"]["ms_per_step"]
-            row = {"scenario": scenario, "pair": rep, **res,
-                   "worker_over_in_process": wk["total"] / ip["total"]}
-            rows.append(row)
-            print(f"{scenario:12s} pair {rep}: worker {wk['total']:.2f} ms/step (env.step "
-                  f"{wk['env_step']:.2f}), in this process {ip['total']:.2f} "
-                  f"({ip['env_step']:.2f}): {row['worker_over_in_process']:.2f}x; digests "
-                  f"{res['worker']['params_sha256']} / {res['in_process']['params_sha256']}",
-                  flush=True)
-    summary = {f"{s}_worker_over_in_process_median": float(np.median(
-        [r["worker_over_in_process"] for r in rows if r["scenario"] == s])) for s in SCENARIOS}
-    out.write_text(json.dumps({"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                               "sumo_version": sumo_version(), "cpus": os.cpu_count(),
-                               "preload": preload(), **summary, "rows": rows}, indent=2) + "\n")
-    print(json.dumps(summary, indent=1))
-    print(f"wrote {out}")
+    for rep, scenario, res in fresh_process_pairs(reps, {"worker": ["worker"],
+                                                         "in_process": ["here"]}):
+        wk, ip = res["worker"]["ms_per_step"], res["in_process"]["ms_per_step"]
+        row = {"scenario": scenario, "pair": rep, **res,
+               "worker_over_in_process": wk["total"] / ip["total"]}
+        rows.append(row)
+        print(f"{scenario:12s} pair {rep}: worker {wk['total']:.2f} ms/step (env.step "
+              f"{wk['env_step']:.2f}), in this process {ip['total']:.2f} "
+              f"({ip['env_step']:.2f}): {row['worker_over_in_process']:.2f}x; digests "
+              f"{res['worker']['params_sha256']} / {res['in_process']['params_sha256']}",
+              flush=True)
+    write_pairs(out, rows, "worker_over_in_process")
+
+
+def thread_pairs(out: Path, threads: int, reps: int = 3) -> None:
+    """:func:`process_run` (SUMO in its worker) with one torch thread throughout and with the
+    update on ``threads`` threads (``update_threads``; acting keeps one), alternating in fresh
+    processes, both scenarios. Per pair netmarl's own ms per control step (everything but SUMO's
+    stepping, which moves with each run's traffic) on both sides and their ratio."""
+    many = f"update_threads_{threads}"
+    rows = []
+    for rep, scenario, res in fresh_process_pairs(reps, {
+            "one_thread": ["worker"],
+            many: ["worker", "--process-update-threads", str(threads)]}):
+        one, more = res["one_thread"]["ms_per_step"], res[many]["ms_per_step"]
+        row = {"scenario": scenario, "pair": rep, **res,
+               "netmarl_ratio": more["netmarl"] / one["netmarl"]}
+        rows.append(row)
+        print(f"{scenario:12s} pair {rep}: netmarl's own ms/step {one['netmarl']:.2f} with one "
+              f"thread, {more['netmarl']:.2f} with the update on {threads} "
+              f"({row['netmarl_ratio']:.2f}x); SUMO's stepping {one['sumo_step']:.2f} / "
+              f"{more['sumo_step']:.2f}", flush=True)
+    write_pairs(out, rows, "netmarl_ratio", {"update_threads": threads})
 
 
 def main() -> None:
@@ -650,7 +699,8 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=3,
                         help="with --target: timed training episodes per case, each after its "
                         "own floor run; with --breakdown: timed episodes; with "
-                        "--allocator-pairs or --process-pairs: pairs per scenario (default 3)")
+                        "--allocator-pairs, --process-pairs or --thread-pairs: pairs per "
+                        "scenario (default 3)")
     parser.add_argument("--scenario", choices=SCENARIOS, default=None,
                         help="with --breakdown: this scenario only (default both)")
     parser.add_argument("--allocator-pairs", metavar="LIB", default=None,
@@ -661,8 +711,14 @@ def main() -> None:
                         help="only compiled B = 1 training with SUMO in a worker process (the "
                         "default) and in this process, --reps alternating pairs per scenario "
                         "(default 3), to atsc_process.json")
+    parser.add_argument("--thread-pairs", type=int, metavar="N", default=None,
+                        help="only compiled B = 1 training (SUMO in its worker) with one torch "
+                        "thread and with the update on N threads (update_threads), --reps "
+                        "alternating pairs per scenario, to atsc_threads.json")
     parser.add_argument("--process-one", nargs=2, metavar=("SCENARIO", "WHERE"), default=None,
                         help=argparse.SUPPRESS)  # one side of a --process-pairs pair
+    parser.add_argument("--process-update-threads", type=int, default=None,
+                        help=argparse.SUPPRESS)  # with --process-one
     parser.add_argument("--compiled-only", action="store_true",
                         help="with --target: skip the eager training cases")
     parser.add_argument("--worker", action="store_true",
@@ -673,8 +729,8 @@ def main() -> None:
                         "/usr/lib/x86_64-linux-gnu/libjemalloc.so.2) into SUMO's worker only "
                         "(env.sumo_preload); each pair also times the floor with LIB")
     parser.add_argument("--out", type=Path, default=None,
-                        help="with --target, --breakdown, --allocator-pairs or --process-pairs: "
-                        "write the JSON here instead of benchmarks/results/")
+                        help="with --target, --breakdown, --allocator-pairs, --process-pairs "
+                        "or --thread-pairs: write the JSON here instead of benchmarks/results/")
     args = parser.parse_args()
     if args.reps < 1:
         parser.error(f"--reps must be at least 1, got {args.reps}")
@@ -700,12 +756,19 @@ def main() -> None:
         scenario, where = args.process_one
         if scenario not in SCENARIOS or where not in ("here", "worker"):
             parser.error(f"--process-one: got {scenario} {where}")
-        result = process_run(scenario, where == "here")
+        result = process_run(scenario, where == "here",
+                             update_threads=args.process_update_threads)
         (args.out or RESULTS.with_name("atsc_process_one.json")).write_text(
             json.dumps(result, indent=2) + "\n")
         return
     if args.process_pairs:
         process_pairs(args.out or RESULTS.with_name("atsc_process.json"), args.reps)
+        return
+    if args.thread_pairs is not None:
+        if args.thread_pairs < 2:
+            parser.error(f"--thread-pairs must be at least 2, got {args.thread_pairs}")
+        thread_pairs(args.out or RESULTS.with_name("atsc_threads.json"), args.thread_pairs,
+                     args.reps)
         return
     if args.allocator_pairs:
         if not Path(args.allocator_pairs).is_file():
