@@ -587,9 +587,9 @@ def process_run(scenario: str, in_process: bool, episodes: int = 2,
                 trainer.iteration()
             if episode:  # the first episode warms up (and compiles)
                 total = 1e3 * (time.perf_counter() - t0) / steps
+                in_sumo = 1e3 * sumo.seconds / steps
                 rows.append({"total": total, "env_step": 1e3 * timer.spent["env_step"] / steps,
-                             "sumo_step": 1e3 * sumo.seconds / steps,
-                             "netmarl": total - 1e3 * sumo.seconds / steps})
+                             "sumo_step": in_sumo, "netmarl": total - in_sumo})
         digest = params_digest(trainer.policy)
     finally:
         timer.restore()
