@@ -203,7 +203,8 @@ def test_deferred_weight_grads_equal_plain_autograd(algo):
     tr, batch = _policy_and_batch(algo, T=8)
     returns, advantages = torch.randn_like(batch.values), torch.randn_like(batch.values)
     scoped, _ = tr.learner.losses(batch, returns, advantages)  # the deferral scope inside
-    plain, _ = tr.learner._loss_tensors(batch, returns, advantages, None)  # no scope
+    plain, _ = tr.learner._loss_tensors(batch, returns, advantages, None,
+                                        tr.learner.entropy_coef)  # no scope
     assert _graph_has(sum(scoped.values()), "_DeferredProductBackward")
     assert not _graph_has(sum(plain.values()), "_DeferredProductBackward")
     _assert_same_gradients(_gradients(tr, scoped), _gradients(tr, plain))

@@ -33,13 +33,18 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def _cmd_algorithms(args: argparse.Namespace) -> int:
-    from netmarl.algos import ALGORITHMS, protocol_class
-
     import importlib
+
+    from netmarl.algos import ALGORITHMS, protocol_class
+    from netmarl.envs import scenario_names
+    from netmarl.presets import preset_names
 
     for key in ALGORITHMS:
         doc = importlib.import_module(protocol_class(key).__module__).__doc__ or ""
         print(f"{key:15s} {doc.strip().splitlines()[0] if doc.strip() else ''}")
+    print("\npresets (`netmarl train --preset NAME`):")
+    for scenario in scenario_names():
+        print(f"  {scenario:15s} {', '.join(preset_names(scenario))}")
     return 0
 
 
@@ -77,7 +82,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides[key] = flag
     if args.compile:
         overrides["compile"] = True
-    cfg = resolve_config(args.scenario, args.algo, overrides)
+    cfg = resolve_config(args.scenario, args.algo, overrides, preset=args.preset)
     run_dir = run_dir or default_run_dir(cfg, _plain_path("--root", args.root))
     path = train(cfg, run_dir, fresh=args.fresh, progress=not args.no_progress)
     print(f"run folder: {path}")
@@ -131,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "Re-running the same command resumes from the last checkpoint.")
     tr.add_argument("--scenario", required=True, help="scenario key (see `netmarl scenarios`)")
     tr.add_argument("--algo", required=True, help="algorithm key (see `netmarl algorithms`)")
+    tr.add_argument("--preset", default="paper",
+                    help="hyper-parameter preset: paper (the reference settings, default) or "
+                    "tuned (netmarl's recipe; see `netmarl algorithms`)")
     tr.add_argument("--steps", type=int, help="total control steps (preset: 1,000,000)")
     tr.add_argument("--seed", type=int, help="run seed (default 0)")
     tr.add_argument("--envs", type=int, help="env copies B stepped together (default 1)")

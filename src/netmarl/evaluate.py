@@ -31,6 +31,7 @@ import netmarl
 from netmarl.algos import build_policy
 from netmarl.config import build
 from netmarl.envs import make
+from netmarl.envs.hold import HeldActions
 from netmarl.rollout import EpisodeResult, run_episodes
 
 __all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows"]
@@ -158,22 +159,32 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     generator = torch.Generator().manual_seed(0)  # the reference evaluates with torch seed 0
     t0 = time.perf_counter()
     results, traffic, trips = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs,
-                                   record, generator)
+                                   record, generator, decision_interval=cfg.decision_interval)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
-            "trained_steps": trained_steps}
+            "trained_steps": trained_steps, "decision_interval": cfg.decision_interval}
+    if is_cacc:  # the same policy with sampled actions (torch seed 0), beside the arg-max
+        sampled, _, _ = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs, False,
+                             torch.Generator().manual_seed(0), greedy=False,
+                             decision_interval=cfg.decision_interval)
+        means = np.array([r.mean_reward for r in sampled])
+        meta.update(sampled_mean_reward=float(means.mean()),
+                    sampled_std_reward=float(means.std()),
+                    sampled_collisions=int(sum(r.collided for r in sampled)))
     return write_evaluation(run.eval_dir, meta, cfg.env, results, traffic, trips,
                             is_cacc and record, time.perf_counter() - t0)
 
 
 def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],
          num_envs: int | None, record: bool, generator: torch.Generator | None = None,
-         greedy: bool | None = None
+         greedy: bool | None = None, decision_interval: int = 1
          ) -> tuple[list[EpisodeResult], list[dict[str, Any]], list[dict[str, Any]]]:
     """Episodes of ``actor`` (a policy, a controller or a factory ``env -> controller``) on
     ``seeds``, chunked over ``num_envs`` copies; returns results and ATSC traffic / trip rows.
 
     ``greedy``: arg-max actions (True) or sampled (False); default the reference's choice,
-    arg-max for CACC and sampled for ATSC (algo_spec 4.2).
+    arg-max for CACC and sampled for ATSC (docs/algorithms.md, "Evaluation").
+    ``decision_interval``: hold every action that many control steps, as the policy was
+    trained (:mod:`netmarl.envs.hold`); recorded series then have one frame per decision.
     """
     is_cacc = scenario.startswith("cacc")
     greedy = is_cacc if greedy is None else greedy
@@ -182,6 +193,8 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
     if not is_cacc and record:
         opts["record_metrics"] = True
     env = make(scenario, num_envs=B, mode="test", **opts)
+    if decision_interval > 1:
+        env = HeldActions(env, decision_interval)
     results, traffic, trips = [], [], []
     try:
         if callable(actor) and not hasattr(actor, "act"):
@@ -213,7 +226,9 @@ def write_evaluation(eval_dir: Path, meta: dict[str, Any], env_overrides: dict[s
         {"episode_seed": r.seed, "steps": r.steps, "mean_reward": r.mean_reward,
          "std_reward": r.std_reward, "collided": r.collided} for r in results])
     if cacc_traffic:
-        dt = make(scenario, **env_overrides).spec.control_interval
+        # one recorded frame per decision (a held decision spans decision_interval steps)
+        dt = make(scenario, **env_overrides).spec.control_interval * meta.get(
+            "decision_interval", 1)
         write_rows(eval_dir / "traffic.csv", _cacc_traffic_rows(results, dt))
     if traffic:
         write_rows(eval_dir / "traffic.csv", traffic)

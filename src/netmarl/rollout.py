@@ -103,7 +103,7 @@ def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Se
     while not finished.all():
         obs, _, done, info = env.step(actor.act(obs))
         rewards.append(np.where(finished, np.nan, info["global_reward"]))
-        length += ~finished
+        length += ~finished * info.get("control_steps", 1)  # a held decision covers several
         collided |= ~finished & info.get("collided", np.zeros(B, dtype=bool))
         if record:
             frames.append(record(env) if not done.any() else _final_frame(record, env, done))

@@ -13,13 +13,11 @@ import sys
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-import yaml
 from pydantic import Field, model_validator
 
 from netmarl.algos import algorithm_names, build_policy
@@ -27,6 +25,8 @@ from netmarl.algos.a2c import A2CConfig, A2CLearner, RolloutBuffer
 from netmarl.algos.policy import Evaluated
 from netmarl.config import ConfigError, StrictModel, build
 from netmarl.envs import env_config, make, scenario_names
+from netmarl.envs.hold import HeldActions
+from netmarl.presets import PAPER, load_preset
 from netmarl.rollout import run_episodes, uniform_fingerprints
 
 __all__ = ["TrainConfig", "Trainer", "load_preset", "resolve_config", "TRAIN_FIELDS"]
@@ -47,6 +47,7 @@ class TrainConfig(StrictModel):
 
     scenario: str
     algo: str
+    preset: str = Field(PAPER, description="the preset these settings started from")
     seed: int = Field(0, ge=0, description="seeds weights, sampling and episode seeds")
     total_steps: int = Field(1_000_000, ge=1, description="control steps to train for")
     num_envs: int = Field(1, ge=1, description="B env copies stepped together")
@@ -67,6 +68,10 @@ class TrainConfig(StrictModel):
         "acting is a chain of small products that more threads slow down, the update a large "
         "batched pass that they speed up; the deterministic switch counts these threads too")
     episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
+    decision_interval: int = Field(
+        1, ge=1, description="control steps each decision is held for (the env keeps its own "
+        "steps and rewards; the policy decides every k of them, and is credited with the sum "
+        "of the k rewards); evaluation holds actions the same way")
     reuse_rollout_graph: bool | None = Field(
         None, description="train on the rollout's own autograd graph instead of recomputing the "
         "batch (same gradients); None: only when num_envs >= 4, where it is faster")
@@ -84,12 +89,18 @@ class TrainConfig(StrictModel):
         if self.algo not in algorithm_names():
             raise ValueError(f"unknown algorithm {self.algo!r}; valid: "
                              f"{', '.join(algorithm_names())}")
+        if self.num_envs % self.a2c.minibatches:
+            raise ValueError(f"a2c.minibatches={self.a2c.minibatches} must divide num_envs="
+                             f"{self.num_envs} (a minibatch is a group of env copies)")
+        if self.reuse_rollout_graph and not self.a2c.single_pass:
+            raise ValueError("reuse_rollout_graph=true needs one optimiser step per batch "
+                             "(a2c.epochs=1, a2c.minibatches=1)")
         return self
 
     @property
     def reuses_rollout_graph(self) -> bool:
         if self.reuse_rollout_graph is None:
-            return self.num_envs >= 4
+            return self.num_envs >= 4 and self.a2c.single_pass
         return self.reuse_rollout_graph
 
     @property
@@ -97,26 +108,6 @@ class TrainConfig(StrictModel):
         """Training seeds ``100000 (seed + 1) + k``: disjoint from evaluation seeds 2000-2490."""
         return (self.episode_seed_start if self.episode_seed_start is not None
                 else 100_000 * (self.seed + 1))
-
-
-def _deep_merge(base: dict[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for k, v in extra.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, Mapping) and isinstance(
-            out.get(k), dict) else copy.deepcopy(v)
-    return out
-
-
-def load_preset(scenario: str, algo: str) -> dict[str, Any]:
-    """The paper/reference hyper-parameters for ``(scenario, algo)`` as a plain dict."""
-    if scenario not in scenario_names():
-        raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(scenario_names())}")
-    if algo not in algorithm_names():
-        raise ConfigError(f"unknown algorithm {algo!r}; valid: {', '.join(algorithm_names())}")
-    text = resources.files("netmarl.presets").joinpath(f"{scenario}.yaml").read_text()
-    preset = yaml.safe_load(text)
-    merged = _deep_merge(preset["defaults"], preset["algos"].get(algo, {}))
-    return {"scenario": scenario, "algo": algo, **merged}
 
 
 def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
@@ -129,13 +120,16 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
-def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None = None
-                   ) -> TrainConfig:
+def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None = None,
+                   preset: str = PAPER) -> TrainConfig:
     """Preset + dotted overrides (``{"a2c.lr": 1e-3, "protocol.imag_weight": 10}``), validated.
 
     Unknown keys anywhere (including scenario and protocol options) are one-line errors.
     """
-    data = load_preset(scenario, algo)
+    data = load_preset(scenario, algo, preset)
+    if "preset" in (overrides or {}):
+        raise ConfigError("'preset' names where the settings came from; choose it with "
+                          "--preset (resolve_config(..., preset=...)), not as an override")
     for key, value in (overrides or {}).items():
         _set_dotted(data, key, value)
     cfg = build(TrainConfig, data, where="train config")
@@ -143,9 +137,32 @@ def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None
     from netmarl.algos import protocol_class
 
     build(protocol_class(algo).Options, cfg.protocol, where=f"protocol ({algo})")
-    env_config(scenario, **cfg.env)
+    _check_decision_interval(cfg.decision_interval, env_config(scenario, **cfg.env))
     _check_written_paths(cfg.env)
     return cfg
+
+
+def _check_decision_interval(k: int, env_cfg: Any) -> None:
+    """Every episode must end on a decision boundary (:mod:`netmarl.envs.hold`).
+
+    Raises:
+        ConfigError: naming the episode length or CACC's collision granularity that ``k`` does
+            not divide.
+    """
+    if env_cfg.episode_steps % k:
+        raise ConfigError(f"decision_interval={k} must divide the episode's "
+                          f"{env_cfg.episode_steps} control steps")
+    granularity = getattr(env_cfg, "done_granularity", None)
+    if granularity is not None and granularity % k:
+        raise ConfigError(f"decision_interval={k} must divide env.done_granularity="
+                          f"{granularity} (collided episodes end on its multiples)")
+
+
+def make_env(config: TrainConfig, num_envs: int, mode: str) -> Any:
+    """The run's batched env: the scenario's copies, with actions held for
+    ``decision_interval`` control steps where it is above 1."""
+    env = make(config.scenario, num_envs=num_envs, mode=mode, **config.env)
+    return HeldActions(env, config.decision_interval) if config.decision_interval > 1 else env
 
 
 #: env keys naming folders the environment writes into (ATSC network cache, SUMO temp files)
@@ -236,12 +253,12 @@ class Trainer:
             torch.use_deterministic_algorithms(True)
         self.progress = progress
         B = cfg.num_envs
-        self.env = make(cfg.scenario, num_envs=B, mode="train", **cfg.env)
+        self.env = make_env(cfg, B, "train")
         spec = self.env.spec
         self.policy = build_policy(cfg.algo, spec, self.env.graph, hidden=cfg.a2c.hidden,
                                    options=cfg.protocol, seed=cfg.seed)
         self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
-                                  cfg.total_steps)
+                                  cfg.total_steps, seed=cfg.seed)
         if cfg.compile:
             self.policy.enable_compile()
             self.learner.enable_compile()
@@ -279,7 +296,7 @@ class Trainer:
             else:
                 out = self.policy.act(self.obs, self.fp, self.first, self.state, self.generator)
             buf.obs[t], buf.fingerprints[t], buf.first[t] = self.obs, self.fp, self.first
-            buf.actions[t], buf.values[t] = out.actions, out.value
+            buf.actions[t], buf.values[t], buf.log_probs[t] = out.actions, out.value, out.log_prob
             obs, reward, done, info = self.env.step(out.actions.numpy())
             buf.rewards[t] = torch.from_numpy(reward)
             buf.done[t] = torch.from_numpy(done)
@@ -290,7 +307,8 @@ class Trainer:
             if done.any():
                 self.fp = torch.where(self.first[:, None, None], self._uniform_fp, out.probs)
             ended += self._account(info, done)
-        self.env_steps += buf.T * self.config.num_envs  # control steps over all copies
+        # control steps over all copies (a held decision covers decision_interval of them)
+        self.env_steps += buf.T * self.config.num_envs * self.config.decision_interval
         self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
                                                       self.state, self.generator)
         self._start_state = start_state
@@ -306,7 +324,8 @@ class Trainer:
         for b in np.flatnonzero(done):  # only copies that just finished an episode
             n = self.ep_len[b]
             mean = self.ep_return[b] / n
-            ended.append({"seed": int(info["episode_seed"][b]), "episode_steps": int(n),
+            ended.append({"seed": int(info["episode_seed"][b]),
+                          "episode_steps": int(n) * self.config.decision_interval,
                           "train_reward": mean,
                           "train_reward_std": float(np.sqrt(max(self.ep_sq[b] / n - mean ** 2,
                                                                 0.0))),
@@ -335,7 +354,8 @@ class Trainer:
             self.episodes += 1
             rows.append({"episode": self.episodes, "env_steps": self.env_steps,
                          "updates": self.updates, **row, **self._loss_columns(),
-                         "steps_per_s": self.config.a2c.batch_size * self.config.num_envs / dt,
+                         "steps_per_s": self.config.a2c.batch_size * self.config.num_envs
+                         * self.config.decision_interval / dt,
                          "wall_s": round(self.wall_s, 3), "env_restarts": self.env_restarts})
         return rows
 
@@ -374,7 +394,7 @@ class Trainer:
             self.env.close()
         except Exception:  # noqa: BLE001 - the failed env may not close cleanly; drop it
             pass
-        self.env = make(self.config.scenario, num_envs=B, mode="train", **self.config.env)
+        self.env = make_env(self.config, B, "train")
         self._start_rollout(seeds)
 
     def _loss_columns(self) -> dict[str, float]:
@@ -386,7 +406,7 @@ class Trainer:
         """Greedy, test-mode episodes on the seeds of the training episodes that just ended
         (the reference CACC learning curve, algo_spec 4.1); they do not count as steps."""
         seeds = [row["seed"] for row in ended]
-        env = make(self.config.scenario, num_envs=len(seeds), mode="test", **self.config.env)
+        env = make_env(self.config, len(seeds), "test")
         try:
             results = run_episodes(self.policy, env, seeds, greedy=True)
         finally:

@@ -1,8 +1,12 @@
-"""The shared A2C machinery (algo_spec section 1): rollout batch, rewards, returns, losses, update.
+"""The shared actor-critic machinery: rollout batch, rewards, returns, losses, update.
 
-One update = one on-policy batch of ``T_B`` control steps from ``B`` env copies, one RMSprop
-step over every agent's parameters, joint gradient-norm clipping. Nothing here depends on the
-communication protocol.
+By default one update is A2C as the reference code does it (docs/algorithms.md): one on-policy
+batch of ``T_B`` control steps from ``B`` env copies, n-step returns, one RMSprop step over every
+agent's parameters, joint gradient-norm clipping. The same learner has PPO-style options
+(:class:`A2CConfig`): GAE(lambda) advantages, ``epochs`` passes over each batch in
+``minibatches`` groups of env copies, the clipped surrogate objective, value clipping, advantage
+normalisation and an entropy schedule. With their defaults the update is exactly A2C's. Nothing
+here depends on the communication protocol.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from netmarl.config import StrictModel
 from netmarl.nn import allow_recompiles, deferred_weight_grads
 
 __all__ = ["A2CConfig", "Batch", "RolloutBuffer", "spatial_weights", "training_rewards",
-           "nstep_returns", "A2CLearner", "NumericalError"]
+           "nstep_returns", "gae_advantages", "normalize_advantages", "A2CLearner",
+           "NumericalError"]
 
 
 class NumericalError(RuntimeError):
@@ -28,10 +33,11 @@ class NumericalError(RuntimeError):
 
 
 class A2CConfig(StrictModel):
-    """Hyper-parameters of the A2C learner (defaults: the reference CACC NeurComm config).
+    """Hyper-parameters of the learner (defaults: the reference CACC NeurComm config, A2C).
 
-    Every number must be finite (``--set a2c.lr=.inf`` is a config error, issue 7); in
-    particular ``reward_norm > 0``, so reward normalisation never divides by zero.
+    Every number must be finite (``--set a2c.lr=.inf`` is a config error); in particular
+    ``reward_norm > 0``, so reward normalisation never divides by zero. The fields after
+    ``hidden`` are the update-rule options; their defaults give A2C.
     """
 
     model_config = ConfigDict(allow_inf_nan=False)  # merged with StrictModel's settings
@@ -50,6 +56,26 @@ class A2CConfig(StrictModel):
     reward_clip: float = Field(-1.0, description="clip |r| after normalising; <= 0 is off")
     coop_gamma: float = Field(-1.0, le=1, description="spatial discount; < 0 = global reward")
     hidden: int = Field(64, ge=1, description="width of every layer and of the LSTM")
+    # -- the update rule (defaults: A2C, one pass, n-step returns)
+    gae_lambda: float = Field(1.0, ge=0, le=1, description="GAE(lambda); 1 = n-step returns")
+    epochs: int = Field(1, ge=1, description="K optimiser passes over each batch")
+    minibatches: int = Field(1, ge=1, description="groups of env copies per pass (each keeps "
+                             "its whole T_B-step sequence); must divide num_envs")
+    clip_ratio: float = Field(0.0, ge=0, lt=1, description="PPO's clipped surrogate with this "
+                              "epsilon; 0 = the plain policy gradient -log pi * A")
+    value_clip: float = Field(0.0, ge=0, description="clip V - V_rollout to +-this in the value "
+                              "loss (PPO); 0 = off")
+    advantage_norm: bool = Field(False, description="standardise advantages per agent over "
+                                 "the batch")
+    entropy_decay: Literal["constant", "linear"] = Field(
+        "constant", description="linear: entropy_coef falls to entropy_final at total_steps")
+    entropy_final: float = Field(0.0, ge=0, description="entropy coefficient at the end")
+
+    @property
+    def single_pass(self) -> bool:
+        """One optimiser step per batch on all of it (A2C's update; the rollout's graph can be
+        reused)."""
+        return self.epochs == 1 and self.minibatches == 1
 
 
 @dataclass
@@ -66,6 +92,18 @@ class Batch:
     next_obs: torch.Tensor  # [T, B, N, S]  state reached by step t (terminal one if done)
     bootstrap: torch.Tensor  # [B, N]  V after the batch (ignored where done[-1])
     start_state: State  # (h, c) before step 0, each [N, B, H]
+    log_probs: torch.Tensor  # [T, B, N]  log pi_rollout of the taken actions
+
+    def select(self, copies: torch.Tensor) -> Batch:
+        """The batch of the env copies ``copies`` (int64 indices into ``B``), in that order."""
+        def pick(x: torch.Tensor) -> torch.Tensor:
+            return x.index_select(1, copies)
+
+        h, c = self.start_state
+        return Batch(pick(self.obs), pick(self.fingerprints), pick(self.first),
+                     pick(self.actions), pick(self.rewards), pick(self.values), pick(self.done),
+                     pick(self.next_obs), self.bootstrap.index_select(0, copies),
+                     (pick(h), pick(c)), pick(self.log_probs))
 
 
 class RolloutBuffer:
@@ -81,10 +119,12 @@ class RolloutBuffer:
         self.values = torch.zeros(T, B, N)
         self.done = torch.zeros(T, B, dtype=torch.bool)
         self.next_obs = torch.zeros(T, B, N, S)
+        self.log_probs = torch.zeros(T, B, N)
 
     def batch(self, bootstrap: torch.Tensor, start_state: State) -> Batch:
         return Batch(self.obs, self.fingerprints, self.first, self.actions, self.rewards,
-                     self.values, self.done, self.next_obs, bootstrap, start_state)
+                     self.values, self.done, self.next_obs, bootstrap, start_state,
+                     self.log_probs)
 
 
 def spatial_weights(distances: np.ndarray, coop_gamma: float) -> torch.Tensor:
@@ -124,12 +164,50 @@ def nstep_returns(rewards: torch.Tensor, done: torch.Tensor, bootstrap: torch.Te
     return returns
 
 
+def gae_advantages(rewards: torch.Tensor, done: torch.Tensor, values: torch.Tensor,
+                   bootstrap: torch.Tensor, gamma: float, lam: float
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimates and their returns, each ``[T, B, N]``.
+
+    ``delta_t = r~_t + gamma (1 - done_t) V_{t+1} - V_t`` with ``V_T = bootstrap``, and
+    ``A_t = delta_t + gamma lam (1 - done_t) A_{t+1}``; returns are ``A + V``. An episode end
+    is terminal, as in :func:`nstep_returns`; ``lam = 1`` gives its returns exactly up to
+    float rounding.
+    """
+    advantages = torch.empty_like(rewards)
+    keep = (~done).to(rewards.dtype)[..., None]  # [T, B, 1]
+    running = torch.zeros_like(bootstrap)
+    next_value = bootstrap
+    for t in range(rewards.shape[0] - 1, -1, -1):
+        delta = rewards[t] + gamma * keep[t] * next_value - values[t]
+        running = delta + gamma * lam * keep[t] * running
+        advantages[t] = running
+        next_value = values[t]
+    return advantages, advantages + values
+
+
+def normalize_advantages(advantages: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """``[T, B, N]`` advantages standardised per agent over the batch's ``T * B`` rows."""
+    mean = advantages.mean(dim=(0, 1), keepdim=True)
+    std = advantages.std(dim=(0, 1), keepdim=True, unbiased=False)
+    return (advantages - mean) / (std + eps)
+
+
 class A2CLearner:
-    """Owns the optimiser; turns a :class:`Batch` into one update of every agent."""
+    """Owns the optimiser; turns a :class:`Batch` into the update of every agent.
+
+    Args:
+        policy: the networked policy.
+        config: the learner's hyper-parameters (A2C by default, PPO-style options).
+        distances: hop distances ``[N, N]`` of the agent graph (reward sharing).
+        total_steps: the run's budget (learning-rate and entropy schedules).
+        seed: seeds the minibatch order (drawn afresh from ``(seed, env step, epoch)``, so a
+            resumed run repeats it without extra state).
+    """
 
     def __init__(self, policy: NetworkedPolicy, config: A2CConfig, distances: np.ndarray,
-                 total_steps: int):
-        self.policy, self.config, self.total_steps = policy, config, total_steps
+                 total_steps: int, seed: int = 0):
+        self.policy, self.config, self.total_steps, self.seed = policy, config, total_steps, seed
         self.optimizer = torch.optim.RMSprop(policy.parameters(), lr=config.lr,
                                              alpha=config.rms_alpha, eps=config.rms_eps,
                                              foreach=True)
@@ -137,11 +215,18 @@ class A2CLearner:
         self._recompute_terms = None
         self._optimizer_step = self.optimizer.step
         self._tensor_lr = False  # set by enable_compile
+        # a 0-d tensor changed in place, so that a schedule does not recompile the loss
+        self.entropy_coef = torch.tensor(float(config.entropy_coef))
 
     def set_progress(self, env_steps: int) -> float:
-        """Apply the learning-rate schedule for ``env_steps`` done; returns the rate."""
+        """Apply the learning-rate and entropy schedules for ``env_steps`` done; returns the
+        learning rate."""
         cfg = self.config
         lr = cfg.lr
+        done = min(env_steps / self.total_steps, 1.0)
+        if cfg.entropy_decay == "linear":
+            self.entropy_coef.fill_(cfg.entropy_coef + (cfg.entropy_final - cfg.entropy_coef)
+                                    * done)
         if cfg.lr_decay == "linear":
             lr = max(cfg.lr_min, cfg.lr * (1.0 - env_steps / self.total_steps))
         for group in self.optimizer.param_groups:
@@ -155,17 +240,56 @@ class A2CLearner:
 
     def update(self, batch: Batch, step: int, tracked: Evaluated | None = None
                ) -> dict[str, float]:
-        """One gradient step on ``batch``; ``step`` (env steps) names the update in errors.
+        """Train on ``batch``: ``epochs`` passes of ``minibatches`` optimiser steps (one step by
+        default); ``step`` (env steps) names the update in errors. Returns the logs, each the
+        mean over the optimiser steps.
 
-        ``tracked`` holds the rollout's own graph (:meth:`NetworkedPolicy.act_tracked`); without
-        it the batch is recomputed from its start state, as the reference does.
+        ``tracked`` holds the rollout's own graph (:meth:`NetworkedPolicy.act_tracked`), usable
+        by a single-pass update only; without it the batch is recomputed from its start state.
         """
         cfg = self.config
+        if tracked is not None and not cfg.single_pass:
+            raise ValueError("the rollout's graph serves one optimiser step; this update takes "
+                             f"{cfg.epochs * cfg.minibatches}")
         with torch.no_grad():
             rewards = training_rewards(batch.rewards, self.weights, cfg.reward_norm,
                                        cfg.reward_clip)
-            returns = nstep_returns(rewards, batch.done, batch.bootstrap, cfg.gamma)
-            advantages = returns - batch.values
+            if cfg.gae_lambda == 1.0:  # A2C's n-step returns, exactly
+                returns = nstep_returns(rewards, batch.done, batch.bootstrap, cfg.gamma)
+                advantages = returns - batch.values
+            else:
+                advantages, returns = gae_advantages(rewards, batch.done, batch.values,
+                                                     batch.bootstrap, cfg.gamma, cfg.gae_lambda)
+            if cfg.advantage_norm:
+                advantages = normalize_advantages(advantages)
+        steps = []
+        for epoch in range(cfg.epochs):
+            for copies in self._minibatch_copies(batch.actions.shape[1], step, epoch):
+                if copies is None:
+                    part, ret, adv = batch, returns, advantages
+                else:
+                    part = batch.select(copies)
+                    ret, adv = returns.index_select(1, copies), advantages.index_select(1, copies)
+                steps.append(self._optimizer_step_on(part, ret, adv, tracked, step))
+        logs = {k: float(np.mean([s[k] for s in steps])) for k in steps[0]}
+        logs["entropy_coef"] = float(self.entropy_coef)
+        return logs
+
+    def _minibatch_copies(self, num_envs: int, step: int, epoch: int
+                          ) -> list[torch.Tensor | None]:
+        """The env copies of each minibatch of one pass (``[None]``: the whole batch)."""
+        m = self.config.minibatches
+        if m == 1:
+            return [None]
+        if num_envs % m:
+            raise ValueError(f"minibatches={m} must divide the batch's {num_envs} env copies")
+        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + step * 101 + epoch)
+        return list(torch.randperm(num_envs, generator=gen).view(m, -1))
+
+    def _optimizer_step_on(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,
+                           tracked: Evaluated | None, step: int) -> dict[str, float]:
+        """Losses, checks, backward, clipping and one optimiser step on ``batch``."""
+        cfg = self.config
         terms, logs = self.losses(batch, returns, advantages, tracked)
         for name, value in terms.items():
             if not torch.isfinite(value):
@@ -246,28 +370,53 @@ class A2CLearner:
         Returns the loss terms (with autograd history) and scalar logs.
         """
         if tracked is None and self._recompute_terms is not None:
-            terms, logs = self._recompute_terms(batch, returns, advantages, None)
+            terms, logs = self._recompute_terms(batch, returns, advantages, None,
+                                                self.entropy_coef)
         else:  # eager: the recomputed batch's per-step weight gradients in one product each
             with deferred_weight_grads(tracked is None):
-                terms, logs = self._loss_tensors(batch, returns, advantages, tracked)
+                terms, logs = self._loss_tensors(batch, returns, advantages, tracked,
+                                                 self.entropy_coef)
         return terms, {k: float(v) for k, v in logs.items()}
 
     def _loss_tensors(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,
-                      tracked: Evaluated | None
+                      tracked: Evaluated | None, entropy_coef: torch.Tensor
                       ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        """:meth:`losses` on tensors only (what :meth:`enable_compile` compiles)."""
+        """:meth:`losses` on tensors only (what :meth:`enable_compile` compiles).
+
+        Policy term: A2C's ``-log pi(a) A``, or with ``clip_ratio`` PPO's
+        ``-min(rho A, clip(rho, 1 - eps, 1 + eps) A)``, ``rho = pi / pi_rollout``; both have
+        the gradient ``-A grad log pi`` at ``rho = 1``. Value term: ``(R - V)^2``, with
+        ``value_clip`` the larger of it and ``(R - V_clipped)^2``.
+        """
         cfg = self.config
         T, B, N = batch.actions.shape
         ev = tracked if tracked is not None else self.recompute(batch)
         ret = returns.reshape(T * B, N).T  # [N, R]
         adv = advantages.reshape(T * B, N).T
+        logs: dict[str, torch.Tensor] = {}
+        if cfg.clip_ratio > 0:
+            log_ratio = ev.log_prob - batch.log_probs.reshape(T * B, N).T  # [N, R]
+            ratio = log_ratio.exp()
+            clipped = ratio.clamp(1.0 - cfg.clip_ratio, 1.0 + cfg.clip_ratio)
+            policy_loss = -torch.minimum(ratio * adv, clipped * adv).mean(dim=1).sum()
+            with torch.no_grad():
+                logs["approx_kl"] = ((ratio - 1.0) - log_ratio).mean()
+                logs["clip_fraction"] = ((ratio - 1.0).abs() > cfg.clip_ratio).float().mean()
+        else:
+            policy_loss = -(ev.log_prob * adv).mean(dim=1).sum()
+        value_err = (ret - ev.value) ** 2
+        if cfg.value_clip > 0:
+            old = batch.values.reshape(T * B, N).T
+            near = old + (ev.value - old).clamp(-cfg.value_clip, cfg.value_clip)
+            value_err = torch.maximum(value_err, (ret - near) ** 2)
         terms = {
-            "policy_loss": -(ev.log_prob * adv).mean(dim=1).sum(),
-            "value_loss": cfg.value_coef * ((ret - ev.value) ** 2).mean(dim=1).sum(),
-            "entropy_loss": -cfg.entropy_coef * ev.entropy.mean(dim=1).sum(),
+            "policy_loss": policy_loss,
+            "value_loss": cfg.value_coef * value_err.mean(dim=1).sum(),
+            "entropy_loss": -entropy_coef * ev.entropy.mean(dim=1).sum(),
         }
-        aux_loss, logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
+        aux_loss, aux_logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
         if aux_loss.requires_grad:
             terms["imag_loss"] = aux_loss
+        logs.update(aux_logs)
         logs["entropy"] = ev.entropy.detach().mean()
         return terms, logs

@@ -22,7 +22,18 @@ Options (documented readings of the paper's ambiguities):
 * ``target``: ``"embedding"`` (default) or ``"raw"`` (predict the raw next state through a
   linear decoder; loss over each agent's real state entries only);
 * ``detach_target``: stop gradients into ``g`` (A4). Off by default, as written; the batch
-  variance of the target is logged to detect the collapsed solution (``g`` constant);
+  variance of the target is logged (``imag_target_var``) to detect the collapsed solution
+  (``g`` constant, where the messages carry nothing);
+* ``target: "abstract"``: the self-predictive target of representation learning. Agent ``i``'s
+  prediction of step ``t + tau`` targets its own abstract state there,
+  ``z^0_{i,t+tau} = tanh(FC_f([e_s(s_{V_i,t+tau}), h_{i,t+tau-1}]))``, computed without
+  gradient by a slowly moving copy of the state encoder and of ``f`` (``target_ema`` tau_ema:
+  ``theta' <- tau_ema theta' + (1 - tau_ema) theta`` after every optimiser step; 0 = the online
+  weights). Predictions of the batch's last step have no target inside the batch and are left
+  out;
+* ``normalize_target``: standardise every target feature per agent over the batch's rows (with
+  the gradient through the statistics when ``g`` is trained): a target of unit variance cannot
+  collapse to a constant;
 * ``imagination_steps`` k >= 1 (A14) and ``coupling``: ``"local"`` rolls each agent's world
   model on its own abstract state, exactly A14. A local roll adds no graph reach, so k > 1
   predicts further in time but carries no farther information than k = 1. ``"neighbors"`` feeds
@@ -37,20 +48,31 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import torch
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from netmarl.algos.base import ProtocolContext
 from netmarl.algos.neurcomm import NeurComm
+from netmarl.algos.policy import to_agent_first
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear
+from netmarl.nn import StackedLinear, affine
 
 
 class ImagCommOptions(StrictModel):
     imag_weight: float = Field(1.0, ge=0, description="alpha of loss (6c)")
-    target: Literal["embedding", "raw"] = "embedding"
+    target: Literal["embedding", "raw", "abstract"] = "embedding"
     detach_target: bool = False
+    target_ema: float = Field(0.0, ge=0, lt=1, description="decay of the abstract target's "
+                              "slowly moving weights (0: the online weights, no gradient)")
+    normalize_target: bool = Field(False, description="standardise each target feature per "
+                                   "agent over the batch")
     imagination_steps: int = Field(1, ge=1, le=16, description="k of b = s^_{t+1..t+k}")
     coupling: Literal["local", "neighbors"] = "local"
+
+    @model_validator(mode="after")
+    def _check(self) -> ImagCommOptions:
+        if self.target_ema > 0 and self.target != "abstract":
+            raise ValueError("target_ema applies to target='abstract' only")
+        return self
 
 
 class ImagComm(NeurComm):
@@ -74,6 +96,11 @@ class ImagComm(NeurComm):
         width = s if raw else h
         self.belief_encoder = ctx.message_encoder(k * width)  # receiver side of b_{N_i}
         self.dynamic_size = 2 * h  # [e_m, e_b]
+        self.abstract_target = options.target == "abstract"
+        if self.abstract_target and options.target_ema > 0:  # theta' of the slow target
+            for name, layer in (("state", self.state_encoder), ("abstract", self.abstract)):
+                self.register_buffer(f"_slow_{name}_weight", layer.weight.detach().clone())
+                self.register_buffer(f"_slow_{name}_bias", layer.bias.detach().clone())
 
     # ------------------------------------------------------------------ phase A: imagine
     def imagine(self, e_s: torch.Tensor, h_prev: torch.Tensor) -> torch.Tensor:
@@ -96,32 +123,73 @@ class ImagComm(NeurComm):
         k, n, b, f = preds.shape
         beliefs = preds.permute(1, 2, 0, 3).reshape(n, b, k * f)  # b_{j,t}
         e_b = torch.relu(self.belief_encoder(self.ctx.gather(beliefs)))
-        return torch.cat([self.encode_messages(h_prev), e_b], dim=-1), {"imagined": preds}
+        aux = {"imagined": preds}
+        if self.abstract_target:  # h_{t-1}: the abstract target of step t needs it
+            aux["h_prev"] = h_prev
+        return torch.cat([self.encode_messages(h_prev), e_b], dim=-1), aux
 
     # ------------------------------------------------------------------ loss (6c)
-    def imagination_targets(self, next_obs: torch.Tensor) -> torch.Tensor:
-        """``next_obs [T, B, N, S]`` -> targets ``[N, T, B, F]`` (embedding or raw)."""
-        t, b, n, s = next_obs.shape
-        x = next_obs.permute(2, 0, 1, 3).reshape(n, t * b, s)
-        if self.target_encoder is not None:
-            x = torch.tanh(self.target_encoder(x))
-            if self.options.detach_target:
-                x = x.detach()
-        return x.view(n, t, b, -1)
+    def imagination_targets(self, batch: Any, aux: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Targets ``[N, L, B, F]``: entry ``u`` is what a prediction one step ahead made at
+        step ``u`` aims at (the state reached by step ``u``). ``L = T`` for the embedding and
+        raw targets; ``L = T - 1`` for the abstract one, whose last target lies after the
+        batch."""
+        if self.abstract_target:
+            x = self._abstract_states(batch.obs[1:], aux["h_prev"][1:])
+        else:
+            x = to_agent_first(batch.next_obs)  # [N, T*B, S]
+            if self.target_encoder is not None:
+                x = torch.tanh(self.target_encoder(x))
+                if self.options.detach_target:
+                    x = x.detach()
+        if self.options.normalize_target:
+            x = (x - x.mean(dim=1, keepdim=True)) / (x.std(dim=1, keepdim=True) + 1e-5)
+        n, rows, f = x.shape
+        b = batch.next_obs.shape[1]
+        return x.view(n, rows // b, b, f)
+
+    @torch.no_grad()
+    def _abstract_states(self, obs: torch.Tensor, h_prev: torch.Tensor) -> torch.Tensor:
+        """``z^0 = tanh(FC_f([e_s(s_V), h_prev]))`` of the slow (or online) weights, without
+        gradient: ``obs [L, B, N, S]``, ``h_prev [L, N, B, H]`` -> ``[N, L*B, H]``."""
+        n, h = self.ctx.n_agents, self.ctx.hidden
+        if self.options.target_ema > 0:
+            w_s, b_s = self._slow_state_weight, self._slow_state_bias
+            w_f, b_f = self._slow_abstract_weight, self._slow_abstract_bias
+        else:
+            w_s, b_s = self.state_encoder.weight, self.state_encoder.bias
+            w_f, b_f = self.abstract.weight, self.abstract.bias
+        states = self.ctx.neighborhood_states(to_agent_first(obs))
+        e_s = torch.relu(affine(b_s, states, w_s))  # [N, L*B, H]
+        hidden = h_prev.permute(1, 0, 2, 3).reshape(n, -1, h)  # [N, L*B, H]
+        return torch.tanh(affine(b_f, torch.cat([e_s, hidden], dim=-1), w_f))
+
+    @torch.no_grad()
+    def after_update(self, policy: torch.nn.Module) -> None:
+        """Move the slow target weights towards the online ones (``target_ema``)."""
+        tau = self.options.target_ema
+        if not (self.abstract_target and tau > 0):
+            return
+        for name, layer in (("state", self.state_encoder), ("abstract", self.abstract)):
+            getattr(self, f"_slow_{name}_weight").lerp_(layer.weight, 1.0 - tau)
+            getattr(self, f"_slow_{name}_bias").lerp_(layer.bias, 1.0 - tau)
 
     def auxiliary_loss(self, aux: dict[str, torch.Tensor], batch: Any
                        ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """alpha * sum_i RMSE_i over every prediction whose target lies inside the batch."""
         preds = aux["imagined"]  # [T, k, N, B, F]
-        targets = self.imagination_targets(batch.next_obs)  # [N, T, B, F]
-        T = preds.shape[0]
+        targets = self.imagination_targets(batch, aux)  # [N, L, B, F]
+        T = targets.shape[1]
         dims = (self.ctx.obs_mask.to(preds.dtype)[:, None, :] if self.decoder is not None
                 else torch.ones(self.ctx.n_agents, 1, preds.shape[-1]))  # [N, 1, F]
         sq_sum = torch.zeros(self.ctx.n_agents)
         count = torch.zeros(self.ctx.n_agents)
-        for tau in range(self.k):
-            # prediction z^{tau+1} made at t targets s_{t+tau+1} = next_obs[t + tau]
-            valid = self._valid_rows(batch.done, tau)  # [T - tau, B]
+        # the abstract target of s_{t+tau+1} is read in the next episode's first step's
+        # place when step t + tau ends an episode: one more step must not end it
+        lag = 1 if self.abstract_target else 0
+        for tau in range(min(self.k, T)):
+            # prediction z^{tau+1} made at t targets s_{t+tau+1} = targets[:, t + tau]
+            valid = self._valid_rows(batch.done, tau + lag)[: T - tau]  # [T - tau, B]
             err = (preds[: T - tau, tau] - targets[:, tau:].transpose(0, 1)) ** 2  # [T-tau,N,B,F]
             w = valid[:, None, :, None] * dims[None]  # [T-tau, N, B, F]
             sq_sum = sq_sum + (err * w).sum(dim=(0, 2, 3))

@@ -43,7 +43,8 @@ __all__ = ["SweepSpec", "SweepPoint", "load_spec", "check_spec", "expand", "poin
 #: separator between the algorithm key and each grid value in a run folder's label
 LABEL_SEP = "__"
 #: the summary.json keys copied into sweep_results.csv (traffic metrics only for ATSC)
-SUMMARY_KEYS = ("mean_reward", "std_reward", "collisions", "episodes", "avg_queue_length",
+SUMMARY_KEYS = ("mean_reward", "std_reward", "collisions", "episodes", "sampled_mean_reward",
+                "sampled_collisions", "avg_queue_length",
                 "avg_speed_mps", "avg_intersection_delay_s", "trip_delay_s", "trip_duration_s")
 #: columns of sweep_results.csv before the grid columns and after them
 RESULT_FIELDS = ("scenario", "algo", "label", "seed")
@@ -57,6 +58,7 @@ class SweepSpec(StrictModel):
     """The sweep file schema (unknown keys are one-line errors)."""
 
     root: str = Field("runs", description="runs root; one folder per point under it")
+    preset: str = Field("paper", description="hyper-parameter preset of every point")
     scenarios: list[str] = Field(min_length=1)
     algos: list[str] = Field(min_length=1)
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
@@ -116,6 +118,7 @@ class SweepPoint:
     run_dir: str
     total_steps: int
     eval_seeds: tuple[int, ...] = field(default_factory=tuple)
+    preset: str = "paper"
 
     @property
     def name(self) -> str:
@@ -231,11 +234,12 @@ def _label(algo: str, values: dict[str, Any], resolved: dict[str, Any],
     return _UNSAFE.sub("-", LABEL_SEP.join(parts))
 
 
-def _resolve(scenario: str, algo: str, overrides: dict[str, Any], where: str) -> Any:
+def _resolve(scenario: str, algo: str, overrides: dict[str, Any], where: str,
+             preset: str = "paper") -> Any:
     from netmarl.train import resolve_config
 
     try:
-        return resolve_config(scenario, algo, overrides)
+        return resolve_config(scenario, algo, overrides, preset=preset)
     except (ValueError, TypeError) as err:
         raise ConfigError(f"sweep point {where}: {_one_line(err)}") from None
 
@@ -265,11 +269,12 @@ def expand(spec: SweepSpec) -> list[SweepPoint]:
             base = {**spec.base_overrides, "seed": seed}
             if (scenario, algo, seed) not in plain:
                 plain[scenario, algo, seed] = _resolve(
-                    scenario, algo, base, f"{scenario}/{algo}/seed{seed}").model_dump(mode="json")
+                    scenario, algo, base, f"{scenario}/{algo}/seed{seed}",
+                    spec.preset).model_dump(mode="json")
             plain_data = plain[scenario, algo, seed]
             where = f"{scenario}/{algo}/seed{seed} " + " ".join(
                 f"{k}={v!r}" for k, v in values.items())
-            cfg = _resolve(scenario, algo, {**base, **values}, where.strip())
+            cfg = _resolve(scenario, algo, {**base, **values}, where.strip(), spec.preset)
             data = cfg.model_dump(mode="json")
             label = _label(algo, values, data, plain_data)
             run_dir = str(root / scenario / label / f"seed{seed}")
@@ -279,7 +284,8 @@ def expand(spec: SweepSpec) -> list[SweepPoint]:
                 continue
             folders[run_dir] = data
             points.append(SweepPoint(scenario, algo, seed, label, values, {**base, **values},
-                                     run_dir, cfg.total_steps, spec.evaluation_seeds))
+                                     run_dir, cfg.total_steps, spec.evaluation_seeds,
+                                     spec.preset))
     return points
 
 
@@ -378,7 +384,7 @@ def skipped_result(point: SweepPoint) -> dict[str, Any] | None:
     """The row of a finished point (its config checked against the run folder), else None."""
     if point_state(point) != "finished":
         return None
-    cfg = _resolve(point.scenario, point.algo, point.overrides, point.name)
+    cfg = _resolve(point.scenario, point.algo, point.overrides, point.name, point.preset)
     _check_config(point, cfg)
     return _result(point, "skipped", _read_summary(Path(point.run_dir)), 0.0)
 
@@ -398,7 +404,7 @@ def run_point(point: SweepPoint) -> dict[str, Any]:
         done = skipped_result(point)
         if done is not None:
             return done
-        cfg = _resolve(point.scenario, point.algo, point.overrides, point.name)
+        cfg = _resolve(point.scenario, point.algo, point.overrides, point.name, point.preset)
         torch.set_num_threads(cfg.torch_threads)
         _check_config(point, cfg)
         if point_state(point) != "trained":

@@ -1,0 +1,104 @@
+"""Presets: named sets of hyper-parameters per scenario and algorithm.
+
+``paper/<scenario>.yaml`` holds the reference code's settings (the paper's recipe); every other
+preset, ``<name>/<scenario>.yaml``, lists only its departures from ``paper``, each with a
+comment on what it buys. A preset file has two sections::
+
+    defaults: {...}          # keys of every algorithm's run config
+    algos:                   # per-algorithm keys, merged over the defaults
+      neurcomm: {...}
+
+Unknown sections and algorithm keys are one-line errors (a typo never falls back silently);
+the merged keys are validated by the run config itself.
+
+Example:
+    >>> from netmarl.presets import preset_names, load_preset
+    >>> preset_names("cacc_catchup")
+    ['paper', 'tuned']
+    >>> load_preset("cacc_catchup", "imagcomm")["a2c"]["entropy_coef"]
+    0.05
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from importlib import resources
+from typing import Any
+
+import yaml
+from pydantic import Field
+
+from netmarl.config import ConfigError, StrictModel, build
+
+__all__ = ["PAPER", "preset_names", "load_preset", "deep_merge"]
+
+#: the reference settings every other preset departs from
+PAPER = "paper"
+
+
+class PresetFile(StrictModel):
+    """The schema of one preset file."""
+
+    defaults: dict[str, Any] = Field(default_factory=dict)
+    algos: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+
+def deep_merge(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``extra`` merged in, nested mappings key by key (inputs untouched)."""
+    out = copy.deepcopy(dict(base))
+    for k, v in extra.items():
+        out[k] = deep_merge(out[k], v) if isinstance(v, Mapping) and isinstance(
+            out.get(k), dict) else copy.deepcopy(v)
+    return out
+
+
+def preset_names(scenario: str) -> list[str]:
+    """The presets that have a file for ``scenario``, ``paper`` first."""
+    root = resources.files(__name__)
+    names = [d.name for d in root.iterdir()
+             if d.is_dir() and d.joinpath(f"{scenario}.yaml").is_file()]
+    return sorted(names, key=lambda n: (n != PAPER, n))
+
+
+def _read(preset: str, scenario: str) -> PresetFile:
+    path = resources.files(__name__).joinpath(preset, f"{scenario}.yaml")
+    if not path.is_file():
+        raise ConfigError(f"preset {preset!r} has no settings for {scenario}; presets for "
+                          f"{scenario}: {', '.join(preset_names(scenario))}")
+    where = f"preset {preset}/{scenario}.yaml"
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except yaml.YAMLError:
+        raise ConfigError(f"{where}: malformed YAML") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping at the top level")
+    return build(PresetFile, data, where=where)
+
+
+def load_preset(scenario: str, algo: str, preset: str = PAPER) -> dict[str, Any]:
+    """The run-config keys of ``(scenario, algo)`` under ``preset``, as a plain dict.
+
+    ``paper``: its defaults, then its ``algos[algo]``; any other preset: that, then the
+    preset's own defaults and ``algos[algo]`` over it. The dict names ``preset`` too.
+
+    Raises:
+        ConfigError: an unknown scenario, algorithm or preset, or a preset file naming an
+            unknown algorithm (one line).
+    """
+    from netmarl.algos import algorithm_names
+    from netmarl.envs import scenario_names
+
+    if scenario not in scenario_names():
+        raise ConfigError(f"unknown scenario {scenario!r}; valid: {', '.join(scenario_names())}")
+    if algo not in algorithm_names():
+        raise ConfigError(f"unknown algorithm {algo!r}; valid: {', '.join(algorithm_names())}")
+    merged: dict[str, Any] = {}
+    for name in dict.fromkeys([PAPER, preset]):
+        part = _read(name, scenario)
+        unknown = sorted(set(part.algos) - set(algorithm_names()))
+        if unknown:
+            raise ConfigError(f"preset {name}/{scenario}.yaml: unknown algorithm "
+                              f"{unknown[0]!r}; valid: {', '.join(algorithm_names())}")
+        merged = deep_merge(deep_merge(merged, part.defaults), part.algos.get(algo, {}))
+    return {"scenario": scenario, "algo": algo, "preset": preset, **merged}
