@@ -5,7 +5,9 @@ import pytest
 import torch
 
 from netmarl.algos import algorithm_names, build_policy
-from netmarl.algos.a2c import NumericalError, nstep_returns, spatial_weights, training_rewards
+from netmarl.algos.a2c import (NumericalError, gae_advantages, normalize_advantages,
+                               nstep_returns, spatial_weights, training_rewards)
+from netmarl.config import ConfigError
 from netmarl.graph import AgentGraph
 from netmarl.train import Trainer, resolve_config
 from tests.helpers import directed_graph, spec_for
@@ -208,3 +210,192 @@ def test_deferred_weight_grads_equal_plain_autograd(algo):
     assert _graph_has(sum(scoped.values()), "_DeferredProductBackward")
     assert not _graph_has(sum(plain.values()), "_DeferredProductBackward")
     _assert_same_gradients(_gradients(tr, scoped), _gradients(tr, plain))
+
+
+# ------------------------------------------------------------------ PPO-style options
+def test_gae_by_hand():
+    r = torch.tensor([1.0, 2.0, 3.0]).view(3, 1, 1)  # [T=3, B=1, N=1]
+    v = torch.tensor([0.5, 1.0, 1.5]).view(3, 1, 1)
+    boot = torch.tensor([[4.0]])
+    g, lam = 0.9, 0.5
+    done = torch.tensor([[False], [True], [False]])  # the episode ends after step 1
+    d2 = 3 + g * 4 - 1.5
+    d1 = 2 - 1.0  # terminal: no bootstrap, no carry
+    d0 = 1 + g * 1.0 - 0.5
+    want = torch.tensor([d0 + g * lam * d1, d1, d2])
+    adv, ret = gae_advantages(r, done, v, boot, g, lam)
+    torch.testing.assert_close(adv.flatten(), want)
+    torch.testing.assert_close(ret.flatten(), want + v.flatten())
+
+
+def test_gae_with_lambda_one_equals_nstep_returns():
+    gen = torch.Generator().manual_seed(3)
+    r, v = torch.randn(7, 2, 3, generator=gen), torch.randn(7, 2, 3, generator=gen)
+    boot = torch.randn(2, 3, generator=gen)
+    done = torch.zeros(7, 2, dtype=torch.bool)
+    done[2, 0] = done[5, 1] = True
+    adv, ret = gae_advantages(r, done, v, boot, 0.95, 1.0)
+    torch.testing.assert_close(ret, nstep_returns(r, done, boot, 0.95))
+    torch.testing.assert_close(adv, nstep_returns(r, done, boot, 0.95) - v)
+
+
+def test_advantage_normalisation_is_per_agent():
+    adv = torch.randn(5, 3, 2) * torch.tensor([1.0, 100.0]) + torch.tensor([3.0, -7.0])
+    out = normalize_advantages(adv)
+    torch.testing.assert_close(out.mean(dim=(0, 1)), torch.zeros(2), atol=1e-5, rtol=0)
+    torch.testing.assert_close(out.std(dim=(0, 1), unbiased=False), torch.ones(2))
+
+
+def _two_learners(over_a, over_b, algo="neurcomm"):
+    """Two trainers with the same weights and the same collected batch."""
+    base = {"num_envs": 2, "a2c.batch_size": 6, "log_test_episodes": False,
+            "reuse_rollout_graph": False}
+    trs = [Trainer(resolve_config("cacc_catchup", algo, {**base, **o})) for o in (over_a, over_b)]
+    for tr in trs:
+        tr.collect()
+    return trs
+
+
+def test_clipped_surrogate_by_hand():
+    """One agent, rho = pi / pi_old in and out of the clip range, positive and negative A."""
+    tr, batch = _policy_and_batch("ia2c", T=2, B=1)
+    learner = tr.learner
+    learner.config = learner.config.model_copy(update={"clip_ratio": 0.2})
+    ev = learner.recompute(batch)
+    N = ev.log_prob.shape[0]
+    # old log-probs chosen so that rho is 1.5 at row 0 and 0.5 at row 1 for every agent
+    old = (ev.log_prob.detach() - torch.log(torch.tensor([1.5, 0.5]))[None, :]).T  # [R, N]
+    batch.log_probs = old.reshape(2, 1, N)
+    adv = torch.tensor([2.0, -1.0])[:, None, None].expand(2, 1, N)
+    terms, logs = learner.losses(batch, torch.zeros(2, 1, N), adv)
+    # row 0: min(1.5 * 2, 1.2 * 2) = 2.4; row 1: min(0.5 * -1, 0.8 * -1) = -0.8
+    want = -N * (2.4 - 0.8) / 2
+    torch.testing.assert_close(terms["policy_loss"], torch.tensor(want), rtol=1e-5, atol=1e-5)
+    assert logs["clip_fraction"] == pytest.approx(1.0)
+
+
+def test_single_pass_ppo_has_the_gradient_of_a2c():
+    """K = 1, one minibatch: clipping (surrogate and value) leaves A2C's gradient unchanged."""
+    a2c, ppo = _two_learners({}, {"a2c.clip_ratio": 0.2, "a2c.value_clip": 0.1})
+    batches = [tr.buffer.batch(tr._bootstrap, tr._start_state) for tr in (a2c, ppo)]
+    returns = torch.randn_like(batches[0].values)
+    adv = torch.randn_like(batches[0].values)
+    grads = [_gradients(tr, tr.learner.losses(b, returns, adv)[0])
+             for tr, b in zip((a2c, ppo), batches)]
+    _assert_same_gradients(*grads)
+
+
+def test_epochs_and_minibatches_take_that_many_optimiser_steps():
+    tr = Trainer(resolve_config("cacc_catchup", "imagcomm", {
+        "num_envs": 4, "a2c.batch_size": 5, "log_test_episodes": False, "a2c.epochs": 3,
+        "a2c.minibatches": 2, "a2c.clip_ratio": 0.2}))
+    steps = []
+    original = tr.learner._optimizer_step
+    tr.learner._optimizer_step = lambda: (steps.append(1), original())
+    tr.iteration()
+    assert len(steps) == 6
+    assert 0 <= tr._last_logs["clip_fraction"] <= 1
+
+
+def test_minibatch_order_repeats_for_the_same_step():
+    tr, _ = _policy_and_batch("ia2c", T=2, B=4)
+    tr.learner.config = tr.learner.config.model_copy(update={"minibatches": 2})
+    a = [x.tolist() for x in tr.learner._minibatch_copies(4, 120, 0)]
+    assert a == [x.tolist() for x in tr.learner._minibatch_copies(4, 120, 0)]
+    assert sorted(sum(a, [])) == [0, 1, 2, 3]
+
+
+def test_batch_select_keeps_the_chosen_copies():
+    tr, batch = _policy_and_batch("neurcomm", T=3, B=3)
+    part = batch.select(torch.tensor([2, 0]))
+    torch.testing.assert_close(part.obs, batch.obs[:, [2, 0]])
+    torch.testing.assert_close(part.bootstrap, batch.bootstrap[[2, 0]])
+    torch.testing.assert_close(part.start_state[0], batch.start_state[0][:, [2, 0]])
+    torch.testing.assert_close(part.log_probs, batch.log_probs[:, [2, 0]])
+
+
+def test_entropy_coefficient_decays_linearly():
+    tr, _ = _policy_and_batch("ia2c")
+    learner = tr.learner
+    learner.config = learner.config.model_copy(update={"entropy_decay": "linear",
+                                                       "entropy_coef": 0.04,
+                                                       "entropy_final": 0.0})
+    learner.total_steps = 1000
+    learner.set_progress(250)
+    assert float(learner.entropy_coef) == pytest.approx(0.03)
+    learner.set_progress(5000)  # past the budget: stays at the final value
+    assert float(learner.entropy_coef) == pytest.approx(0.0)
+
+
+def test_multi_pass_updates_refuse_the_rollout_graph():
+    with pytest.raises(ConfigError, match="reuse_rollout_graph"):
+        resolve_config("cacc_catchup", "ia2c", {"num_envs": 4, "a2c.epochs": 2,
+                                                 "reuse_rollout_graph": True})
+    with pytest.raises(ConfigError, match="must divide num_envs"):
+        resolve_config("cacc_catchup", "ia2c", {"num_envs": 3, "a2c.minibatches": 2})
+    cfg = resolve_config("cacc_catchup", "ia2c", {"num_envs": 8, "a2c.epochs": 2})
+    assert not cfg.reuses_rollout_graph  # the default turns itself off
+
+
+# ------------------------------------------------------------------ ImagComm's targets
+def _imagcomm_batch(options, T=4, B=2, N=4):
+    graph = AgentGraph.chain(N)
+    policy = build_policy("imagcomm", spec_for(graph), graph, hidden=8, seed=0, options=options)
+    gen = torch.Generator().manual_seed(5)
+    obs = torch.randn(T, B, N, 3, generator=gen)
+    fp = torch.full((T, B, N, 3), 1 / 3)
+    first = torch.zeros(T, B, dtype=torch.bool)
+    first[0] = True
+    out = policy.unroll(obs, fp, first, policy.initial_state(B))
+
+    class Batch_:  # what the imagination loss reads
+        pass
+
+    batch = Batch_()
+    batch.obs, batch.first = obs, first
+    batch.next_obs = torch.cat([obs[1:], torch.randn(1, B, N, 3, generator=gen)])
+    batch.done = torch.zeros(T, B, dtype=torch.bool)
+    return policy, out, batch
+
+
+def test_abstract_target_is_the_next_abstract_state_without_gradient():
+    policy, out, batch = _imagcomm_batch({"target": "abstract"})
+    proto = policy.protocol
+    targets = proto.imagination_targets(batch, out.aux)  # [N, T-1, B, H]
+    assert targets.shape == (4, 3, 2, 8) and not targets.requires_grad
+    # by hand for step u = 2: z^0 = tanh(f([e_s(s_V at u), h_{u-1}])), h_{u-1} = hidden of u-1
+    u = 2
+    s_v = proto.ctx.neighborhood_states(batch.obs[u].transpose(0, 1))  # [N, B, (1+D) S]
+    e_s = torch.relu(proto.state_encoder(s_v))
+    h_prev = out.hidden.view(4, 4, 2, 8)[:, u - 1]
+    want = torch.tanh(proto.abstract(torch.cat([e_s, h_prev], dim=-1)))
+    torch.testing.assert_close(targets[:, u - 1], want.detach())
+    loss, logs = proto.auxiliary_loss(out.aux, batch)
+    loss.backward()
+    assert proto.world_2.weight.grad.abs().sum() > 0  # the predictions are trained
+
+
+def test_slow_target_weights_follow_the_online_ones():
+    policy, _, _ = _imagcomm_batch({"target": "abstract", "target_ema": 0.75})
+    proto = policy.protocol
+    before = proto._slow_abstract_weight.clone()
+    with torch.no_grad():
+        proto.abstract.weight.add_(1.0)
+    proto.after_update(policy)
+    torch.testing.assert_close(proto._slow_abstract_weight,
+                               0.75 * before + 0.25 * proto.abstract.weight)
+    assert "protocol._slow_abstract_weight" in policy.state_dict()  # saved in checkpoints
+
+
+def test_normalised_target_has_unit_variance_per_feature():
+    policy, out, batch = _imagcomm_batch({"normalize_target": True}, T=6, B=3)
+    targets = policy.protocol.imagination_targets(batch, out.aux)  # [N, T, B, F]
+    flat = targets.reshape(4, 18, -1)
+    torch.testing.assert_close(flat.mean(dim=1), torch.zeros(4, 8), atol=1e-5, rtol=0)
+    torch.testing.assert_close(flat.std(dim=1), torch.ones(4, 8), atol=1e-3, rtol=0)
+
+
+def test_target_ema_needs_the_abstract_target():
+    graph = AgentGraph.chain(3)
+    with pytest.raises(ConfigError, match="target_ema applies to target='abstract'"):
+        build_policy("imagcomm", spec_for(graph), graph, options={"target_ema": 0.9})

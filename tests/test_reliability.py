@@ -291,10 +291,12 @@ def test_corrupted_newest_checkpoint_is_skipped_with_a_note(tmp_path, capsys):
     newest.write_bytes(b"garbage, not a checkpoint\n")
     code, _, err = run_cli(capsys, "train", *TINY, "--steps", "180", "--run-dir", str(path))
     assert code == 0, err
-    assert f"skipped unreadable checkpoint {newest.name}" in err and "corrupted" in err
+    assert f"set aside unreadable checkpoint {newest.name}" in err and "corrupted" in err
     assert len(err.strip().splitlines()) == 1
     state = run.load_checkpoint()
     assert state["counters"]["env_steps"] == 180
+    # kept for inspection, out of the resume order: never deleted, never picked again
+    assert newest.with_name(newest.name + ".unreadable").read_bytes().startswith(b"garbage")
 
 
 def test_all_checkpoints_corrupted_is_one_line(tmp_path, capsys):
@@ -629,3 +631,166 @@ def test_second_trainer_on_the_same_run_folder_refuses(tmp_path):
     finally:
         first.kill()
         first.communicate(timeout=60)
+
+
+# ---------------------------------------------------------------------------------------------
+# 8. nothing lost: a missing config, stop signals, a full disk, which checkpoint is evaluated
+# ---------------------------------------------------------------------------------------------
+
+
+def test_checkpoints_without_a_config_are_refused_and_kept(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=180))
+    before = {p.name: p.read_bytes() for p in run.checkpoints()}
+    rows = run.train_csv.read_text()
+    run.config_path.unlink()
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "240", "--run-dir", str(run.path))
+    assert_one_line_error(code, err, "no config.yaml", "restore its config.yaml", "--fresh",
+                          max(before))
+    assert {p.name: p.read_bytes() for p in run.checkpoints()} == before
+    assert run.train_csv.read_text() == rows
+    code, out, _ = run_cli(capsys, "train", *TINY, "--steps", "60", "--run-dir", str(run.path),
+                           "--fresh")
+    assert code == 0 and "new run in" in out
+
+
+def test_an_unreadable_config_names_the_way_out(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    run.config_path.write_text("seed: [unclosed\n")
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120", "--run-dir", str(run.path))
+    assert_one_line_error(code, err, "malformed YAML", "repair it to resume", "--fresh")
+
+
+def test_every_start_says_whether_it_resumed(tmp_path, capsys):
+    path = str(tmp_path / "run")
+    code, out, _ = run_cli(capsys, "train", *TINY, "--steps", "60", "--run-dir", path)
+    assert code == 0 and "netmarl train: new run in" in out and "(60 control steps)" in out
+    code, out, _ = run_cli(capsys, "train", *TINY, "--steps", "100", "--run-dir", path)
+    assert code == 0
+    assert "resumed" in out and "from ckpt_0000000060.pt (step 60;" in out
+    assert "100 control steps, trained to 120: whole updates of 30" in out
+
+
+def test_a_budget_that_ends_mid_episode_says_where_atsc_stops():
+    from types import SimpleNamespace
+
+    from netmarl.envs.base import EnvSpec
+    from netmarl.train import _budget_text
+
+    cfg = resolve_config("cacc_catchup", "neurcomm", {"total_steps": 1500,
+                                                       "a2c.batch_size": 120})
+    spec = EnvSpec("atsc_like", ("a",), (1,), (2,), 5.0, 720, "sumo")
+    trainer = SimpleNamespace(config=cfg, env=SimpleNamespace(spec=spec))  # no state_dict
+    assert _budget_text(trainer) == ("1,500 control steps, trained to 2,160: whole updates of "
+                                     "120 that end on an episode end (720 steps over the "
+                                     "copies)")
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_stop_signal_finishes_the_update_and_checkpoints(tmp_path, sig, code):
+    run = RunDir(tmp_path / "r")
+    cmd = cli_command("train", *TINY, "--steps", "1000000", "--run-dir", str(run.path),
+                      "--set", "checkpoint_every=100000")  # no periodic checkpoint
+    proc = spawn(cmd)
+    try:
+        wait_for(lambda: logged_episodes(run) >= 2 or proc.poll() is not None, 180,
+                 "two logged episodes")
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == code, err
+    assert f"stopped by {sig.name}" in err and "the same command resumes" in err
+    (ckpt,) = run.checkpoints()
+    state = run.load_checkpoint(ckpt)
+    assert state["counters"]["env_steps"] % 30 == 0 and state["counters"]["env_steps"] >= 120
+    assert str(ckpt) in err
+
+
+def test_a_second_stop_signal_exits_at_once(capsys):
+    from netmarl.train import _StopOnSignal
+
+    stop = _StopOnSignal()
+    stop._handle(signal.SIGTERM, None)
+    assert stop.signum == signal.SIGTERM
+    with pytest.raises(SystemExit) as exit_info:
+        stop._handle(signal.SIGTERM, None)
+    assert exit_info.value.code == 143
+    assert "second SIGTERM: stopping now" in capsys.readouterr().err
+
+
+def test_a_full_disk_is_one_line_and_keeps_the_last_checkpoint(tmp_path, capsys, monkeypatch):
+    import errno
+
+    import netmarl.runs as runs
+
+    path = tiny_run(tmp_path, steps=60)
+    real_write = runs._atomic_write
+
+    def full_disk(target, write):
+        if target.suffix == ".pt":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real_write(target, write)
+
+    monkeypatch.setattr(runs, "_atomic_write", full_disk)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120", "--run-dir", str(path))
+    assert_one_line_error(code, err, "cannot write", "ckpt_0000000120.pt",
+                          "No space left on device", "the previous checkpoint is kept")
+    assert RunDir(path).load_checkpoint()["counters"]["env_steps"] == 60
+
+
+def test_evaluate_names_its_checkpoint_and_the_ones_it_skipped(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=120))
+    older, newest = run.checkpoints()[-2:]
+    newest.write_bytes(b"garbage")
+    code, out, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "2")
+    assert code == 0
+    assert f"skipped unreadable checkpoint {newest.name}" in err
+    assert f"of {older.name} (step 60)" in out
+    summary = load_yaml(str(run.eval_dir / "summary.json"))  # JSON is YAML
+    assert summary["checkpoint"] == older.name and summary["trained_steps"] == 60
+
+
+@pytest.mark.parametrize("command", ["report", "plot"])
+def test_report_and_plot_on_a_root_without_runs(tmp_path, capsys, monkeypatch, command):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "empty").mkdir()
+    args = [command, str(tmp_path / "empty"), "--out", str(tmp_path / "out")]
+    code, _, err = run_cli(capsys, *args)
+    assert_one_line_error(code, err, "holds no runs")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty"]
+
+
+def test_a_killed_worker_is_named_by_its_signal():
+    from netmarl.envs.atsc.workers import _exit_text
+
+    proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    proc.send_signal(signal.SIGKILL)
+    assert _exit_text(proc) == "killed by signal 9 (SIGKILL)"
+    done = subprocess.Popen([sys.executable, "-c", "raise SystemExit(3)"])
+    assert _exit_text(done) == "exit code 3"
+
+
+@pytest.mark.slow
+def test_a_stopped_sweep_passes_the_stop_to_its_workers(tmp_path):
+    root = tmp_path / "sweep"
+    cmd = cli_command("sweep", "--root", str(root), "--scenarios", "cacc_catchup", "--algos",
+                      "neurcomm", "--steps", "1000000", "--no-progress",
+                      *[a for pair in zip(["--set"] * 4, ["checkpoint_every=100000",
+                                                          "env.episode_seconds=6",
+                                                          "env.done_granularity=30",
+                                                          "a2c.batch_size=30"]) for a in pair])
+    run = RunDir(root / "cacc_catchup" / "neurcomm" / "seed0")
+    proc = spawn(cmd)
+    try:
+        wait_for(lambda: logged_episodes(run) >= 2 or proc.poll() is not None, 240,
+                 "the sweep's first episodes")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err
+    assert "asking the running points to checkpoint" in err
+    (ckpt,) = run.checkpoints()  # written at the stop: periodic checkpoints are off
+    assert run.load_checkpoint(ckpt)["counters"]["env_steps"] >= 120

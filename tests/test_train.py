@@ -221,3 +221,32 @@ def test_update_threads_below_one_is_a_one_line_error():
     with pytest.raises(ConfigError, match="update_threads") as err:
         resolve_config("cacc_catchup", "ia2c", {"update_threads": 0})
     assert "\n" not in str(err.value)
+
+
+def test_a_named_preset_departs_from_the_paper_only_where_it_says():
+    paper = resolve_config("cacc_catchup", "ia2c").model_dump()
+    tuned = resolve_config("cacc_catchup", "ia2c", preset="tuned").model_dump()
+    assert tuned["preset"] == "tuned" and paper["preset"] == "paper"
+    changed = {k for k in paper if paper[k] != tuned[k]}
+    assert "preset" in changed and "seed" not in changed and "scenario" not in changed
+    with pytest.raises(ConfigError, match="choose it with --preset"):
+        resolve_config("cacc_catchup", "ia2c", {"preset": "tuned"})
+    with pytest.raises(ConfigError, match="presets for atsc_grid: paper"):
+        resolve_config("atsc_grid", "ia2c", preset="nonesuch")
+
+
+@pytest.mark.parametrize("text, message", [
+    ("algos: {neurcom: {a2c: {lr: 0.001}}}\n", "unknown algorithm 'neurcom'"),
+    ("defautls: {num_envs: 2}\n", "unknown key 'defautls'"),
+    ("defaults: [1, 2]\n", "defaults"),
+])
+def test_a_preset_file_with_a_typo_is_refused(tmp_path, text, message):
+    from netmarl.presets import load_preset as load
+
+    for name in ("paper", "mine"):
+        (tmp_path / name).mkdir()
+    (tmp_path / "paper" / "cacc_catchup.yaml").write_text("defaults: {num_envs: 1}\n")
+    (tmp_path / "mine" / "cacc_catchup.yaml").write_text(text)
+    assert load("cacc_catchup", "ia2c", "paper", root=tmp_path)["num_envs"] == 1
+    with pytest.raises(ConfigError, match=message):
+        load("cacc_catchup", "neurcomm", "mine", root=tmp_path)

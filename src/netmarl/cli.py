@@ -112,7 +112,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint)
     extra = "".join(f", {k} {summary[k]:.2f}" for k in
                     ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
-    print(f"{summary['scenario']} {summary['algo']}: mean reward per step "
+    if "sampled_mean_reward" in summary:
+        extra += f" (sampled actions: {summary['sampled_mean_reward']:.2f})"
+    where = (f" of {summary['checkpoint']} (step {summary['trained_steps']:,})"
+             if "checkpoint" in summary else "")
+    print(f"{summary['scenario']} {summary['algo']}{where}: mean reward per step "
           f"{summary['mean_reward']:.2f} +- {summary['std_reward']:.2f} over "
           f"{summary['episodes']} episodes{extra} -> {Path(args.run_dir) / 'eval'}")
     return 0
@@ -177,8 +181,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from netmarl.train import TrainingInterrupted
+
     try:
         return COMMANDS[args.command](args)
+    except TrainingInterrupted as stop:
+        print(f"netmarl {args.command}: {stop}", file=sys.stderr)
+        return 128 + stop.signum
     except BrokenPipeError:  # output piped into e.g. `head`, which closed early
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - silence the interpreter's flush
         return 0

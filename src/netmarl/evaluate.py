@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import platform
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -124,6 +125,9 @@ def load_run(run_dir: Path, checkpoint: str | None = None
         if loaded is None:
             raise FileNotFoundError(f"{run.checkpoint_dir} holds no checkpoint to evaluate")
         state, source = loaded.state, loaded.path
+        for path, reason in loaded.skipped:
+            print(f"netmarl evaluate: note: skipped unreadable checkpoint {path.name} "
+                  f"(newer than the one evaluated): {reason}", file=sys.stderr)
     try:
         steps = int(state["counters"]["env_steps"])
         state["policy"]
@@ -161,7 +165,8 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     results, traffic, trips = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs,
                                    record, generator, decision_interval=cfg.decision_interval)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
-            "trained_steps": trained_steps, "decision_interval": cfg.decision_interval}
+            "trained_steps": trained_steps, "checkpoint": source.name,
+            "decision_interval": cfg.decision_interval}
     if is_cacc:  # the same policy with sampled actions (torch seed 0), beside the arg-max
         sampled, _, _ = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs, False,
                              torch.Generator().manual_seed(0), greedy=False,

@@ -421,9 +421,12 @@ class RunDir:
             try:
                 folder.mkdir(parents=True, exist_ok=True)
             except OSError as err:
+                existing = next((p for p in folder.parents if p.exists()), None)
+                where = (f" ({existing} refuses new folders)"
+                         if existing is not None and not os.access(existing, os.W_OK) else "")
                 raise RunDirError(
                     f"cannot create run folder {folder}: {err.strerror or _first_line(err)}"
-                ) from None
+                    f"{where}") from None
         try:  # mkdir(exist_ok=True) succeeds on a read-only folder; probe a real write.
             with tempfile.TemporaryFile(dir=self.path):
                 pass
@@ -665,11 +668,16 @@ class RunDir:
             raise ValueError(f"need step >= 0 and keep >= 1, got step={step}, keep={keep}")
         _check_state(dict(state))
         path = self.checkpoint_path(step)
+        # serialised in memory first: torch.save on a full disk fails with an unreadable
+        # "enforce fail" error, a plain write with the OS's reason (ENOSPC and so on)
+        buffer = io.BytesIO()
+        torch.save(dict(state), buffer)
         try:
             self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-            _atomic_write(path, lambda fh: torch.save(dict(state), fh))
+            _atomic_write(path, lambda fh: fh.write(buffer.getbuffer()))
         except OSError as err:
-            raise RunDirError(f"cannot write {path}: {err.strerror or _first_line(err)}") from None
+            raise RunDirError(f"cannot write {path}: {err.strerror or _first_line(err)}; the "
+                              "previous checkpoint is kept") from None
         self._prune(path, step, keep)
         return path
 
@@ -702,6 +710,14 @@ class RunDir:
             if path is None:
                 raise CheckpointError(f"no checkpoint in {self.checkpoint_dir}")
         return _load_file(Path(path))
+
+    def set_aside(self, path: Path) -> Path:
+        """Rename an unreadable checkpoint to ``<name>.unreadable``, out of the resume order:
+        nothing netmarl does deletes it, and it is never picked as the newest again."""
+        target = path.with_name(path.name + ".unreadable")
+        os.replace(path, target)
+        _fsync_dir(path.parent)
+        return target
 
     def load_latest_valid(self) -> LoadedCheckpoint | None:
         """Load the newest checkpoint that loads, skipping corrupted newer ones.

@@ -7,9 +7,11 @@ update, log the episodes that ended, checkpoint every ``checkpoint_every`` updat
 
 from __future__ import annotations
 
-import copy
+import math
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -501,14 +503,66 @@ def default_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
     return Path(root) / config.scenario / config.algo / f"seed{config.seed}"
 
 
+class TrainingInterrupted(Exception):
+    """Training stopped on SIGINT or SIGTERM after its checkpoint was written (or could not be).
+
+    Attributes:
+        signum: the signal; the command exits with ``128 + signum`` (130, 143).
+    """
+
+    def __init__(self, signum: int, message: str):
+        super().__init__(message)
+        self.signum = signum
+
+
+class _StopOnSignal:
+    """Turn SIGINT and SIGTERM into a stop request that the training loop honours between
+    updates; a second signal stops at once (``KeyboardInterrupt``).
+
+    Installed only in the main thread, and not for a signal the process ignores (a sweep's
+    workers ignore SIGINT: their parent passes every stop on as SIGTERM). A second signal
+    exits at once with ``128 + signum``.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                if signal.getsignal(sig) is not signal.SIG_IGN:
+                    self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            print(f"netmarl train: second {signal.Signals(signum).name}: stopping now, "
+                  "without a checkpoint", file=sys.stderr)
+            raise SystemExit(128 + signum)
+        self.signum = signum
+        print(f"netmarl train: {signal.Signals(signum).name} received: finishing the current "
+              "update, then writing a checkpoint (send it again to stop at once)",
+              file=sys.stderr)
+
+
 def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = False,
           progress: bool = True, stop_after_updates: int | None = None) -> Path:
     """Train (or resume) the run of ``config`` in ``run_dir``; returns the run folder.
 
     An existing run folder resumes from its newest loadable checkpoint (its config must match
-    except for :data:`RESUMABLE_KEYS`); ``fresh=True`` wipes it first. Checkpoints are written every
-    ``checkpoint_every`` updates (postponed to the next point where resume is exact) and at the
-    end. ``stop_after_updates`` stops early, for tests and smoke runs.
+    except for :data:`RESUMABLE_KEYS`; unreadable newer checkpoints are set aside as
+    ``*.unreadable``); ``fresh=True`` wipes it first. A folder with checkpoints but no config is
+    refused, never overwritten. Checkpoints are written every ``checkpoint_every`` updates
+    (postponed to the next point where resume is exact), at the end, and on SIGINT / SIGTERM
+    (then :class:`TrainingInterrupted` is raised). ``stop_after_updates`` stops early, for
+    tests and smoke runs.
     """
     from netmarl.runs import CsvLog, RunDir, ScalarLog
 
@@ -517,21 +571,58 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
     with run.lock():
         if fresh:
             run.clear()
+        else:
+            _refuse_orphaned_checkpoints(run)
         trainer = Trainer(config, progress=progress)
         try:
             resumed = _resume(run, trainer, data)
+            if not resumed:
+                print(f"netmarl train: new run in {run.path} ({_budget_text(trainer)})")
             run.write_config(data)
             _upgrade_train_csv(run.train_csv)
             csv = CsvLog.resume(run.train_csv, TRAIN_FIELDS, keep_until=trainer.episodes)
             tb = ScalarLog(run.tb_dir, purge_step=trainer.env_steps if resumed else None)
             try:
-                _loop(trainer, run, csv, tb, stop_after_updates)
+                with _StopOnSignal() as stop:
+                    _loop(trainer, run, csv, tb, stop_after_updates, stop)
             finally:
                 csv.close()
                 tb.close()
         finally:
             trainer.close()
     return run.path
+
+
+def _budget_text(trainer: Trainer) -> str:
+    """The budget in words, with the steps it really ends at where those differ."""
+    cfg = trainer.config
+    per_update = cfg.a2c.batch_size * cfg.num_envs * cfg.decision_interval
+    end = math.ceil(cfg.total_steps / per_update) * per_update
+    unit = f"whole updates of {per_update:,}"
+    if not hasattr(trainer.env, "state_dict"):  # exact resume only at an episode start
+        episode = trainer.env.spec.episode_steps * cfg.decision_interval * cfg.num_envs
+        end = math.ceil(cfg.total_steps / math.lcm(per_update, episode)) * math.lcm(
+            per_update, episode)
+        unit += f" that end on an episode end ({episode:,} steps over the copies)"
+    if end == cfg.total_steps:
+        return f"{cfg.total_steps:,} control steps"
+    return f"{cfg.total_steps:,} control steps, trained to {end:,}: {unit}"
+
+
+def _refuse_orphaned_checkpoints(run: Any) -> None:
+    """A folder with checkpoints but no ``config.yaml`` is someone's run: never restart it.
+
+    Raises:
+        RunDirError: naming the folder, its newest checkpoint and the two ways out.
+    """
+    from netmarl.runs import RunDirError
+
+    found = run.checkpoints()
+    if run.exists or not found:
+        return
+    raise RunDirError(f"{run.path} holds {len(found)} checkpoint(s) (newest {found[-1].name}) "
+                      "but no config.yaml; restore its config.yaml to resume, or pass --fresh "
+                      "to start over (deletes them)")
 
 
 def saved_config(run: Any) -> dict[str, Any]:
@@ -545,22 +636,31 @@ def saved_config(run: Any) -> dict[str, Any]:
 
 
 def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
-    from netmarl.runs import CheckpointError
+    """Load the newest readable checkpoint into ``trainer``; False for a new run."""
+    from netmarl.runs import CheckpointError, RunDirError
 
     if not run.exists:
         return False
-    run.check_config_matches(data, ignore=RESUMABLE_KEYS, saved=saved_config(run))
+    try:
+        saved = saved_config(run)
+    except RunDirError as err:
+        raise RunDirError(f"{err}; repair it to resume, or pass --fresh to start over"
+                          ) from None
+    run.check_config_matches(data, ignore=RESUMABLE_KEYS, saved=saved)
     loaded = run.load_latest_valid()
     if loaded is None:
         return False
     for path, reason in loaded.skipped:
-        print(f"netmarl train: note: skipped unreadable checkpoint {path.name}: {reason}",
-              file=sys.stderr)
+        aside = run.set_aside(path)
+        print(f"netmarl train: note: set aside unreadable checkpoint {path.name} as "
+              f"{aside.name}: {reason}", file=sys.stderr)
     try:
         trainer.load_state_dict(loaded.state, loaded.path)
     except KeyError as err:
         raise CheckpointError(f"checkpoint {loaded.path} lacks the entry {err} of a training "
                               "state") from None
+    print(f"netmarl train: resumed {run.path} from {loaded.path.name} (step "
+          f"{trainer.env_steps:,}; {_budget_text(trainer)})")
     return True
 
 
@@ -579,18 +679,25 @@ def _upgrade_train_csv(path: Path) -> None:
         os.replace(tmp, path)
 
 
-def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None) -> None:
+def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None,
+          stop: _StopOnSignal) -> None:
     from tqdm import tqdm
 
     cfg = trainer.config
     bar = tqdm(total=cfg.total_steps, initial=min(trainer.env_steps, cfg.total_steps),
                disable=not trainer.progress, unit="step", dynamic_ncols=True,
                mininterval=2.0)
-    due, recent, done_updates = False, [], 0
+    due, recent, done_updates, waiting = False, [], 0, False
     try:
         while not (trainer.env_steps >= cfg.total_steps and trainer.can_checkpoint()):
             if stop_after is not None and done_updates >= stop_after:
                 break
+            if stop.signum is not None and trainer.can_checkpoint():
+                _checkpoint_and_stop(trainer, run, stop.signum)
+            if stop.signum is not None and not waiting:
+                waiting = True
+                print("netmarl train: an exact checkpoint needs an episode start; training "
+                      "on to the end of this episode", file=sys.stderr)
             rows = trainer.iteration()
             done_updates += 1
             for row in rows:
@@ -608,8 +715,18 @@ def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None)
                 run.save_checkpoint(trainer.state_dict(), trainer.env_steps,
                                     keep=cfg.keep_checkpoints)
                 due = False
+        if stop.signum is not None and trainer.can_checkpoint():
+            _checkpoint_and_stop(trainer, run, stop.signum)
         if trainer.can_checkpoint():
             run.save_checkpoint(trainer.state_dict(), trainer.env_steps,
                                 keep=cfg.keep_checkpoints)
     finally:
         bar.close()
+
+
+def _checkpoint_and_stop(trainer: Trainer, run: Any, signum: int) -> None:
+    """Write the checkpoint of a stop request and raise :class:`TrainingInterrupted`."""
+    path = run.save_checkpoint(trainer.state_dict(), trainer.env_steps,
+                               keep=trainer.config.keep_checkpoints)
+    raise TrainingInterrupted(signum, f"stopped by {signal.Signals(signum).name} at step "
+                              f"{trainer.env_steps:,}; wrote {path}; the same command resumes")

@@ -306,4 +306,8 @@ def read_tables(root: str | Path) -> dict[str, Rows]:
         raise FileNotFoundError(f"{root} is not a folder")
     if (root / "runs.csv").is_file() and not find_runs(root):
         return load_tables(root)
-    return collect_tables(root)
+    tables = collect_tables(root)
+    if not tables["runs"]:
+        raise FileNotFoundError(f"{root} holds no runs (no folder with config.yaml or "
+                                "eval/summary.json under it)")
+    return tables

@@ -9,18 +9,22 @@ is rewritten (atomically) after every result, so an interrupted sweep leaves wha
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import multiprocessing
 import os
+import signal
 import sys
-from collections.abc import Callable, Iterable
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
 from netmarl.experiments.sweep import (RESULT_FIELDS, RESULT_TAIL, SweepPoint, SweepSpec,
                                        failed_result, grid_columns, run_point, skipped_result)
+from netmarl.train import TrainingInterrupted
 
 __all__ = ["run_sweep", "SweepProgress", "RunFn"]
 
@@ -97,29 +101,75 @@ def write_results(path: Path, rows: Iterable[dict[str, Any]], grid: list[str]) -
 
 
 def _die_with_parent() -> None:
-    """Worker initializer: on Linux, ask the kernel to end this worker when the sweep process
-    dies (a killed sweep would otherwise leave its trainings running, holding their locks)."""
+    """Worker initializer: ignore SIGINT (the sweep process passes a stop on as SIGTERM, so
+    a Ctrl-C that reaches the whole process group counts once) and, on Linux, ask the kernel
+    to send SIGTERM when the sweep process dies (a killed sweep would otherwise leave its
+    trainings running, holding their locks). SIGTERM makes a training checkpoint and stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         import ctypes
-        import signal
 
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
 
 
+#: seconds a stopped Ray sweep waits for its cancelled tasks before shutting Ray down
+RAY_STOP_WAIT_S = 300
+
+
+class SweepInterrupted(TrainingInterrupted):
+    """The sweep stopped on SIGINT or SIGTERM once its running trainings had checkpointed."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum, f"stopped by {signal.Signals(signum).name}; the running "
+                         "points checkpointed; the same command resumes them")
+
+
+@contextlib.contextmanager
+def _forward_stops(forward: Callable[[], None]) -> Iterator[None]:
+    """In the main thread, turn SIGINT and SIGTERM into :class:`SweepInterrupted` after
+    ``forward()`` has passed the stop on to the workers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handle(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the shutdown below must finish
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        print(f"netmarl sweep: {signal.Signals(signum).name} received: asking the running "
+              "points to checkpoint and stop", file=sys.stderr)
+        forward()
+        raise SweepInterrupted(signum)
+
+    previous = {sig: signal.signal(sig, handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def _run_local(points: list[SweepPoint], workers: int, run_fn: RunFn, on_done: OnDone) -> None:
-    """Each point in a spawned worker process; results handled as they complete."""
+    """Each point in a spawned worker process; results handled as they complete. A stop
+    (SIGINT, SIGTERM) reaches every worker as SIGTERM and waits for their checkpoints."""
     context = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
                                initializer=_die_with_parent)
+
+    def forward() -> None:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(proc.pid, signal.SIGTERM)
+
     try:
-        futures = {pool.submit(run_fn, p): p for p in points}
-        for future in as_completed(futures):
-            try:
-                row = future.result()
-            except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OS
-                row = failed_result(futures[future], err)
-            on_done(row)
+        with _forward_stops(forward):
+            futures = {pool.submit(run_fn, p): p for p in points}
+            for future in as_completed(futures):
+                try:
+                    row = future.result()
+                except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OS
+                    row = failed_result(futures[future], err)
+                on_done(row)
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise
@@ -158,22 +208,39 @@ def _run_ray(points: list[SweepPoint], address: str, workers: int, run_fn: RunFn
     """Each point a Ray task with ``num_cpus=1``; results gathered with ``ray.wait``."""
     ray = _import_ray()
     owned = _ray_connect(ray, address, workers)
+    pending: dict[Any, SweepPoint] = {}
+
+    def forward() -> None:  # Ray delivers a cancel to a running task as SIGINT
+        for ref in list(pending):
+            with contextlib.suppress(Exception):
+                ray.cancel(ref)
+
     try:
         on_capacity(_ray_capacity(ray))
         task = ray.remote(num_cpus=1, max_retries=0)(run_fn)
-        pending = {task.remote(p): p for p in points}
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
-            for ref in ready:
-                point = pending.pop(ref)
-                try:
-                    row = ray.get(ref)
-                except Exception as err:  # noqa: BLE001 - a task that died
-                    row = failed_result(point, err)
-                on_done(row)
+        with _forward_stops(forward):
+            pending.update({task.remote(p): p for p in points})
+            try:
+                _gather_ray(ray, pending, on_done)
+            except SweepInterrupted:  # let the cancelled tasks write their checkpoints
+                ray.wait(list(pending), num_returns=len(pending), timeout=RAY_STOP_WAIT_S)
+                raise
     finally:
         if owned:
             ray.shutdown()
+
+
+def _gather_ray(ray: Any, pending: dict[Any, SweepPoint], on_done: OnDone) -> None:
+    """Hand each finished task's row to ``on_done`` until none is pending."""
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        for ref in ready:
+            point = pending.pop(ref)
+            try:
+                row = ray.get(ref)
+            except Exception as err:  # noqa: BLE001 - a task that died
+                row = failed_result(point, err)
+            on_done(row)
 
 
 def run_sweep(spec: SweepSpec, points: list[SweepPoint], progress: bool = True,

@@ -53,19 +53,24 @@ def deep_merge(base: Mapping[str, Any], extra: Mapping[str, Any]) -> dict[str, A
     return out
 
 
-def preset_names(scenario: str) -> list[str]:
+def _root(root: Any = None) -> Any:
+    """The folder of preset folders: this package's own unless a test names another."""
+    return resources.files(__name__) if root is None else root
+
+
+def preset_names(scenario: str, root: Any = None) -> list[str]:
     """The presets that have a file for ``scenario``, ``paper`` first."""
-    root = resources.files(__name__)
+    root = _root(root)
     names = [d.name for d in root.iterdir()
              if d.is_dir() and d.joinpath(f"{scenario}.yaml").is_file()]
     return sorted(names, key=lambda n: (n != PAPER, n))
 
 
-def _read(preset: str, scenario: str) -> PresetFile:
-    path = resources.files(__name__).joinpath(preset, f"{scenario}.yaml")
+def _read(preset: str, scenario: str, root: Any) -> PresetFile:
+    path = _root(root).joinpath(preset, f"{scenario}.yaml")
     if not path.is_file():
         raise ConfigError(f"preset {preset!r} has no settings for {scenario}; presets for "
-                          f"{scenario}: {', '.join(preset_names(scenario))}")
+                          f"{scenario}: {', '.join(preset_names(scenario, root))}")
     where = f"preset {preset}/{scenario}.yaml"
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
@@ -76,11 +81,13 @@ def _read(preset: str, scenario: str) -> PresetFile:
     return build(PresetFile, data, where=where)
 
 
-def load_preset(scenario: str, algo: str, preset: str = PAPER) -> dict[str, Any]:
+def load_preset(scenario: str, algo: str, preset: str = PAPER, root: Any = None
+                ) -> dict[str, Any]:
     """The run-config keys of ``(scenario, algo)`` under ``preset``, as a plain dict.
 
     ``paper``: its defaults, then its ``algos[algo]``; any other preset: that, then the
     preset's own defaults and ``algos[algo]`` over it. The dict names ``preset`` too.
+    ``root``: another folder of preset folders (tests).
 
     Raises:
         ConfigError: an unknown scenario, algorithm or preset, or a preset file naming an
@@ -95,7 +102,7 @@ def load_preset(scenario: str, algo: str, preset: str = PAPER) -> dict[str, Any]
         raise ConfigError(f"unknown algorithm {algo!r}; valid: {', '.join(algorithm_names())}")
     merged: dict[str, Any] = {}
     for name in dict.fromkeys([PAPER, preset]):
-        part = _read(name, scenario)
+        part = _read(name, scenario, root)
         unknown = sorted(set(part.algos) - set(algorithm_names()))
         if unknown:
             raise ConfigError(f"preset {name}/{scenario}.yaml: unknown algorithm "

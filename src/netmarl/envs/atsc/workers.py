@@ -233,13 +233,13 @@ class WorkerPool:
         deadline = time.monotonic() + self.timeout
         while not conn.poll(0.2):
             if proc.poll() is not None:
-                self._fail(b, what, f"worker process died (exit code {proc.returncode})")
+                self._fail(b, what, f"worker process died ({_exit_text(proc)})")
             if time.monotonic() > deadline:
                 self._fail(b, what, f"no reply within {self.timeout:g} s")
         try:
             status, value = conn.recv()
         except (EOFError, OSError):
-            self._fail(b, what, f"worker process died (exit code {proc.poll()})")
+            self._fail(b, what, f"worker process died ({_exit_text(proc)})")
         if status != "ok":
             self._fail(b, what, value)
         return value
@@ -260,3 +260,18 @@ class WorkerPool:
 
     def close(self) -> None:
         self._finalizer()
+
+
+def _exit_text(proc: Any, wait_s: float = 2.0) -> str:
+    """How a worker process ended: ``exit code N`` or ``killed by signal N (SIGKILL)``."""
+    try:
+        code = proc.wait(timeout=wait_s)
+    except subprocess.TimeoutExpired:
+        return "its pipe closed; the process has not exited"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = "unknown signal"
+        return f"killed by signal {-code} ({name})"
+    return f"exit code {code}"
