@@ -213,8 +213,8 @@ def run_training_suite(quick: bool) -> dict[str, Any]:
     scenarios = ["cacc_catchup"] if quick else ["cacc_catchup", "cacc_slowdown"]
     res: dict[str, Any] = {"cacc_env": {}, "training": {}, "floor": {}, "breakdown": {}}
     for B in (1, 4, 16, 64):
-        res["cacc_env"][f"B={B}"] = repeat(lambda: cacc_env_rate(B, 400 if quick else 2000),
-                                           reps)
+        res["cacc_env"][f"B={B}"] = repeat(
+            lambda B=B: cacc_env_rate(B, 400 if quick else 2000), reps)
     cases = [(sc, algo, B, False, 1) for sc in scenarios for algo in algos
              for B in TRAIN_BATCHES]
     # torch.compile (about a minute of compilation per case, cached on disk afterwards)

@@ -5,8 +5,14 @@ import pytest
 import torch
 
 from netmarl.algos import algorithm_names, build_policy
-from netmarl.algos.a2c import (NumericalError, gae_advantages, normalize_advantages,
-                               nstep_returns, spatial_weights, training_rewards)
+from netmarl.algos.a2c import (
+    NumericalError,
+    gae_advantages,
+    normalize_advantages,
+    nstep_returns,
+    spatial_weights,
+    training_rewards,
+)
 from netmarl.config import ConfigError
 from netmarl.graph import AgentGraph
 from netmarl.train import Trainer, resolve_config
@@ -197,8 +203,7 @@ def _graph_has(tensor: torch.Tensor, node_name: str) -> bool:
     return False
 
 
-@pytest.mark.parametrize("algo", ["ia2c", "ia2c_cu", "neurcomm", "commnet", "dial", "imagcomm",
-                                  "neurcomm_2hop"])
+@pytest.mark.parametrize("algo", algorithm_names())
 def test_deferred_weight_grads_equal_plain_autograd(algo):
     """The learner's recomputed update (weight gradients deferred over the T steps) gives the
     gradients of plain step-by-step autograd."""

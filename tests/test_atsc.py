@@ -10,17 +10,21 @@ import numpy as np
 import pytest
 
 from netmarl.config import ConfigError
-from netmarl.envs import make, make_parallel_env
+from netmarl.envs import make
 from netmarl.envs.atsc import monaco
 from netmarl.envs.atsc.config import ATSCConfig
 from netmarl.envs.atsc.controllers import FixedTimeController, GreedyController
-from netmarl.envs.atsc.grid import (GRID_PHASES, GridGeometry, build_grid_network,
-                                    grid_flow_table, sumo_version)
+from netmarl.envs.atsc.grid import (
+    GRID_PHASES,
+    GridGeometry,
+    build_grid_network,
+    grid_flow_table,
+    sumo_version,
+)
 from netmarl.envs.atsc.layout import monaco_layout
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.signals import transition_state
-from netmarl.envs.atsc.workers import (WorkerError, _has_fixed_addresses, _maps_file,
-                                      worker_environ)
+from netmarl.envs.atsc.workers import WorkerError, _has_fixed_addresses, _maps_file, worker_environ
 
 MONACO_IDS = sorted(monaco.NODE_PHASE_KEY)
 MONACO_LINKS = [14, 12, 6, 3, 6, 12, 5, 12, 6, 18, 6, 2, 12, 6, 4, 12, 6, 9, 14, 6, 3, 12, 12, 11,
@@ -87,7 +91,7 @@ def test_transition_strings(prev, new, expected):
 def test_grid_flow_table_matches_env_spec_2_4():
     flows = grid_flow_table(GridGeometry(), 1100, 925)
     by_slot = {}
-    for fid, src, dst, begin, end, rate in flows:
+    for _fid, src, dst, begin, _end, rate in flows:
         by_slot.setdefault(begin // 300, []).append((src, dst, rate))
     f1 = [by_slot[s][0][2] for s in range(7)]
     assert f1 == [264, 461, 594, 660, 495, 330, 165]
@@ -491,18 +495,6 @@ def test_grid_size_parameter(cache):
         assert env.spec.n_agents == 12 and env.graph.distances.max() == 5
         _, rew = run(env, 20)
         assert rew.sum() <= 0
-
-
-@pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
-def test_pettingzoo_api(cache, scenario):
-    from pettingzoo.test import parallel_api_test
-
-    kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}
-    env = make_parallel_env(scenario, episode_seconds=100, **kw)
-    try:
-        parallel_api_test(env, num_cycles=30)
-    finally:
-        env.close()
 
 
 # ---------------------------------------------------------------------- sanity (env_spec 11)

@@ -2,12 +2,22 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from netmarl.envs import make_parallel_env
+from netmarl.envs import SCENARIOS, make_parallel_env
 
 
-@pytest.mark.parametrize("scenario", ["cacc_catchup", "cacc_slowdown"])
-def test_parallel_api(scenario):
-    parallel_api_test(make_parallel_env(scenario), num_cycles=650)
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_parallel_api(scenario, tmp_path):
+    """Every registered scenario through the adapter: numpy ones past an episode end, SUMO
+    ones for 30 steps of a 100 s episode (a network build and a simulator start each)."""
+    if SCENARIOS[scenario].simulator == "numpy":
+        env, cycles = make_parallel_env(scenario), 650
+    else:
+        env, cycles = make_parallel_env(scenario, episode_seconds=100,
+                                        cache_dir=str(tmp_path)), 30
+    try:
+        parallel_api_test(env, num_cycles=cycles)
+    finally:
+        env.close()
 
 
 def test_collision_is_termination_full_length_is_truncation():

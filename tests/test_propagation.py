@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from netmarl.algos import build_policy
+from netmarl.algos import ALGORITHMS, build_policy
 from netmarl.graph import AgentGraph
 from tests.helpers import directed_graph, spec_for
 
@@ -54,29 +54,20 @@ def capped(value):
     return value if value <= T - 2 else NEVER  # tau = 1: delays up to T - 2 are observable
 
 
-RULES = {
-    "ia2c": lambda d: 0 if d <= 1 else NEVER,
-    "ia2c_fp": lambda d: 0 if d <= 1 else NEVER,
-    "ia2c_cu": lambda d: 0 if d == 0 else NEVER,
-    "neurcomm": lambda d: max(d - 1, 0),
-    "commnet": lambda d: max(d - 1, 0),
-    "dial": lambda d: max(d - 1, 0),
-    "imagcomm": lambda d: max(d - 2, 0),  # one-step imagination: 2-hop information at once
-    "neurcomm_2hop": lambda d: max(math.ceil(d / 2) - 1, 0),
-}
-
 GRAPHS = {"chain": AgentGraph.chain(6), "grid": AgentGraph.grid(3, 3), "directed": directed_graph()}
 
 
 @pytest.mark.parametrize("graph_name", list(GRAPHS))
-@pytest.mark.parametrize("algo", list(RULES))
+@pytest.mark.parametrize("algo", list(ALGORITHMS))
 def test_earliest_influence_matches_protocol_rule(algo, graph_name):
+    """Every registered protocol states its rule (``information_delay``); it is measured."""
     graph = GRAPHS[graph_name]
     policy = build_policy(algo, spec_for(graph), graph, hidden=16, seed=3)
     tau = 1
     got = measured_delays(policy, graph.n_agents, tau)
     d = graph.distances
-    want = expected(lambda x: capped(RULES[algo](x)), d)
+    rule = policy.protocol.information_delay
+    want = expected(lambda x: capped(rule(x, policy.protocol.options)), d)
     np.testing.assert_array_equal(got, want, err_msg=f"{algo} on {graph_name}, d=\n{d}")
 
 
@@ -102,3 +93,6 @@ def test_k_step_imagination(k):
     np.testing.assert_array_equal(measured_delays(coupled, 7, 1),
                                   expected(lambda x: capped(coupled_delay(x, k)), d))
     assert coupled_delay(6, k) < max(6 - 2, 0)  # strictly earlier than one-step imagination
+    stated = coupled.protocol.information_delay
+    assert [stated(x, coupled.protocol.options) for x in range(7)] == [
+        coupled_delay(x, k) for x in range(7)]

@@ -11,6 +11,7 @@ import torch
 from netmarl.algos import algorithm_names
 from netmarl.cli import main
 from netmarl.config import ConfigError
+from netmarl.envs import scenario_names
 from netmarl.evaluate import evaluate
 from netmarl.runs import RunDir
 from netmarl.train import TrainConfig, load_preset, resolve_config, train
@@ -223,6 +224,15 @@ def test_update_threads_below_one_is_a_one_line_error():
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("scenario", scenario_names())
+def test_every_algorithm_has_its_paper_preset_lines(scenario):
+    """A new protocol needs its line in every paper preset (a missing one would silently train
+    with another algorithm's reward settings)."""
+    from netmarl.presets import _read
+
+    assert sorted(_read("paper", scenario, None).algos) == sorted(algorithm_names())
+
+
 def test_a_named_preset_departs_from_the_paper_only_where_it_says():
     paper = resolve_config("cacc_catchup", "ia2c").model_dump()
     tuned = resolve_config("cacc_catchup", "ia2c", preset="tuned").model_dump()
@@ -250,3 +260,22 @@ def test_a_preset_file_with_a_typo_is_refused(tmp_path, text, message):
     assert load("cacc_catchup", "ia2c", "paper", root=tmp_path)["num_envs"] == 1
     with pytest.raises(ConfigError, match=message):
         load("cacc_catchup", "neurcomm", "mine", root=tmp_path)
+
+
+def test_every_protocol_module_is_registered():
+    """A protocol file without its registry line would never be trained or tested."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    import netmarl.algos as algos
+    from netmarl.algos import ALGORITHMS
+    from netmarl.algos.base import CommProtocol
+
+    registered = {ref for ref in ALGORITHMS.values()}
+    for info in pkgutil.iter_modules(algos.__path__):
+        module = importlib.import_module(f"netmarl.algos.{info.name}")
+        for name, cls in inspect.getmembers(module, inspect.isclass):
+            if (issubclass(cls, CommProtocol) and cls is not CommProtocol
+                    and cls.__module__ == module.__name__):
+                assert f"{module.__name__}:{name}" in registered, f"{name} is not in ALGORITHMS"

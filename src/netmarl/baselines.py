@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from netmarl.envs import env_config
+from netmarl.envs import env_config, scenario_entry
 from netmarl.envs.base import BatchedEnv
 from netmarl.evaluate import DEFAULT_SEEDS, play, write_evaluation
 
@@ -73,4 +73,5 @@ def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs
     eval_dir = Path(root) / scenario / controller / "seed0" / "eval"
     meta = {"scenario": scenario, "algo": controller, "seed": 0, "trained_steps": 0}
     return write_evaluation(eval_dir, meta, overrides, results, traffic, trips,
-                            scenario.startswith("cacc") and record, time.perf_counter() - t0)
+                            scenario_entry(scenario).records == "platoon" and record,
+                            time.perf_counter() - t0)

@@ -31,7 +31,7 @@ import torch
 import netmarl
 from netmarl.algos import build_policy
 from netmarl.config import build
-from netmarl.envs import make
+from netmarl.envs import make, scenario_entry
 from netmarl.envs.hold import HeldActions
 from netmarl.rollout import EpisodeResult, run_episodes
 
@@ -152,7 +152,7 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     from netmarl.train import load_policy_state
 
     run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
-    is_cacc = cfg.scenario.startswith("cacc")
+    platoon = scenario_entry(cfg.scenario).records == "platoon"
 
     def frozen_policy(env: Any) -> Any:
         policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
@@ -167,7 +167,7 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
             "trained_steps": trained_steps, "checkpoint": source.name,
             "decision_interval": cfg.decision_interval}
-    if is_cacc:  # the same policy with sampled actions (torch seed 0), beside the arg-max
+    if platoon:  # the same policy with sampled actions (torch seed 0), beside the arg-max
         sampled, _, _ = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs, False,
                              torch.Generator().manual_seed(0), greedy=False,
                              decision_interval=cfg.decision_interval)
@@ -176,7 +176,7 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
                     sampled_std_reward=float(means.std()),
                     sampled_collisions=int(sum(r.collided for r in sampled)))
     return write_evaluation(run.eval_dir, meta, cfg.env, results, traffic, trips,
-                            is_cacc and record, time.perf_counter() - t0)
+                            platoon and record, time.perf_counter() - t0)
 
 
 def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],
@@ -191,11 +191,13 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
     ``decision_interval``: hold every action that many control steps, as the policy was
     trained (:mod:`netmarl.envs.hold`); recorded series then have one frame per decision.
     """
-    is_cacc = scenario.startswith("cacc")
-    greedy = is_cacc if greedy is None else greedy
-    B = num_envs or (min(len(seeds), 64) if is_cacc else 1)
+    entry = scenario_entry(scenario)
+    platoon = entry.records == "platoon"
+    greedy = entry.eval_actions == "argmax" if greedy is None else greedy
+    # platoons are cheap numpy copies, evaluated all at once; a SUMO copy per seed is not
+    B = num_envs or (min(len(seeds), 64) if entry.simulator == "numpy" else 1)
     opts = dict(env_overrides)
-    if not is_cacc and record:
+    if not platoon and record:
         opts["record_metrics"] = True
     env = make(scenario, num_envs=B, mode="test", **opts)
     if decision_interval > 1:
@@ -209,9 +211,9 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
             n_real = len(chunk)
             chunk += [chunk[-1]] * (B - n_real)  # pad the last chunk, drop the extras
             res = run_episodes(actor, env, chunk, greedy=greedy, generator=generator,
-                               record=_cacc_frame if (is_cacc and record) else None)
+                               record=_cacc_frame if (platoon and record) else None)
             results += res[:n_real]
-            if not is_cacc and record:
+            if not platoon and record:
                 recs = env.pop_records()
                 traffic += [r for r in recs["traffic"] if r["copy"] < n_real]
                 trips += [r for r in recs["trips"] if r["copy"] < n_real]

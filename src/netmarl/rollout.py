@@ -7,8 +7,8 @@ Used by evaluation (algo_spec 4.2) and by the trainer's per-episode deterministi
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Protocol
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 import torch

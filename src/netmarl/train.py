@@ -27,6 +27,7 @@ from netmarl.algos.a2c import A2CConfig, A2CLearner, RolloutBuffer
 from netmarl.algos.policy import Evaluated
 from netmarl.config import ConfigError, StrictModel, build
 from netmarl.envs import env_config, make, scenario_names
+from netmarl.envs.base import SimulatorError
 from netmarl.envs.hold import HeldActions
 from netmarl.presets import PAPER, load_preset
 from netmarl.rollout import run_episodes, uniform_fingerprints
@@ -491,11 +492,7 @@ def _one_line(err: BaseException, limit: int = 300) -> str:
 
 def _is_simulator_failure(err: BaseException) -> bool:
     """True for a failed simulator copy (a SUMO worker died, hung or raised)."""
-    try:
-        from netmarl.envs.atsc.workers import WorkerError
-    except ImportError:  # pragma: no cover - the ATSC package is part of netmarl
-        return False
-    return isinstance(err, WorkerError)
+    return isinstance(err, SimulatorError)
 
 
 def default_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:

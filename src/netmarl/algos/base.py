@@ -137,7 +137,6 @@ class CommProtocol(nn.Module):
     :meth:`message`. ``lstm_in_mask`` marks the LSTM inputs each agent really has.
     """
 
-    key: ClassVar[str]
     Options: ClassVar[type[StrictModel]] = NoOptions
     combine: ClassVar[str] = "concat"
     #: hop radius of the communication graph this protocol wants (NeurComm-2Hop: 2)
@@ -148,6 +147,16 @@ class CommProtocol(nn.Module):
         self.ctx, self.options = ctx, options
         self.static_size = 0
         self.dynamic_size = 0
+
+    @classmethod
+    def information_delay(cls, d: int, options: StrictModel) -> float:
+        """Steps until agent ``j``'s state at step ``t`` first reaches the hidden state of an
+        agent ``i`` at hop distance ``d`` from it (0: in the same step; ``math.inf``: never).
+
+        Every protocol states its rule (the paper's Lemma 1 and Proposition 1);
+        ``tests/test_propagation.py`` measures it for every registered protocol.
+        """
+        raise NotImplementedError(f"{cls.__name__} must state its information_delay(d)")
 
     @property
     def lstm_input_size(self) -> int:

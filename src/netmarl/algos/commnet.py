@@ -21,9 +21,12 @@ class CommNetOptions(StrictModel):
 
 
 class CommNet(CommProtocol):
-    key = "commnet"
     Options = CommNetOptions
     combine = "sum"
+
+    @classmethod
+    def information_delay(cls, d: int, options: StrictModel) -> float:
+        return max(d - 1, 0)  # the mean of the neighbours' hidden states, one hop per step
 
     def __init__(self, ctx: ProtocolContext, options: CommNetOptions):
         super().__init__(ctx, options)

@@ -24,9 +24,12 @@ class DIALOptions(StrictModel):
 
 
 class DIAL(CommProtocol):
-    key = "dial"
     Options = DIALOptions
     combine = "sum"
+
+    @classmethod
+    def information_delay(cls, d: int, options: StrictModel) -> float:
+        return max(d - 1, 0)  # the neighbours' hidden states, one hop per step
 
     def __init__(self, ctx: ProtocolContext, options: DIALOptions):
         super().__init__(ctx, options)

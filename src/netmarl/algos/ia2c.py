@@ -8,6 +8,8 @@ permutation of the inputs that changes nothing but bit-exactness.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
@@ -15,7 +17,9 @@ from netmarl.config import StrictModel
 
 
 class IA2C(CommProtocol):
-    key = "ia2c"
+    @classmethod
+    def information_delay(cls, d: int, options: StrictModel) -> float:
+        return 0 if d <= 1 else math.inf  # its neighbourhood's states, nothing else
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)

@@ -9,6 +9,8 @@ TF does: one batched ``einsum``, independent of agent order.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -18,7 +20,9 @@ from netmarl.nn import StackedLinear
 
 
 class IA2CConsensus(CommProtocol):
-    key = "ia2c_cu"
+    @classmethod
+    def information_delay(cls, d: int, options: StrictModel) -> float:
+        return 0 if d <= 0 else math.inf  # its own state only
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)

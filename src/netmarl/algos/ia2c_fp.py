@@ -6,6 +6,8 @@ neighbours have only the state branch (their fingerprint inputs are masked to ze
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
@@ -13,7 +15,9 @@ from netmarl.config import StrictModel
 
 
 class IA2CFingerprint(CommProtocol):
-    key = "ia2c_fp"
+    @classmethod
+    def information_delay(cls, d: int, options: StrictModel) -> float:
+        return 0 if d <= 1 else math.inf  # fingerprints carry policies, not states
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)

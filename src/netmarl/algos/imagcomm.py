@@ -45,6 +45,7 @@ Options (documented readings of the paper's ambiguities):
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal
 
 import torch
@@ -76,8 +77,16 @@ class ImagCommOptions(StrictModel):
 
 
 class ImagComm(NeurComm):
-    key = "imagcomm"
     Options = ImagCommOptions
+
+    @classmethod
+    def information_delay(cls, d: int, options: ImagCommOptions) -> float:
+        """One-step imagination brings 2-hop states at once (``max(d - 2, 0)``); k-step rolls
+        coupled to the neighbours reach k + 1 hops in the same step and k more per step."""
+        k = options.imagination_steps
+        if options.coupling == "local" or k == 1:
+            return max(d - 2, 0)
+        return max(math.ceil((d - k - 1) / k), 0)
 
     def __init__(self, ctx: ProtocolContext, options: ImagCommOptions):
         super().__init__(ctx, options)

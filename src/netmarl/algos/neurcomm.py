@@ -13,6 +13,8 @@ information from distance ``d`` arrives with delay ``d - 1`` (the paper's Lemma 
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
@@ -20,7 +22,10 @@ from netmarl.config import StrictModel
 
 
 class NeurComm(CommProtocol):
-    key = "neurcomm"
+    @classmethod
+    def information_delay(cls, d: int, options: StrictModel) -> float:
+        """Lemma 1: distance-d states arrive after d - 1 steps (hops of the message graph)."""
+        return max(math.ceil(d / cls.hops) - 1, 0)
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)

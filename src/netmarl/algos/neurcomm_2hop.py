@@ -12,5 +12,4 @@ from netmarl.algos.neurcomm import NeurComm
 
 
 class NeurComm2Hop(NeurComm):
-    key = "neurcomm_2hop"
     hops = 2

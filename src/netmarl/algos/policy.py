@@ -23,8 +23,7 @@ import torch
 from torch import nn
 
 from netmarl.algos.base import CommProtocol, ProtocolContext
-from netmarl.nn import (StackedLinear, StackedLSTMCell, affine, allow_recompiles,
-                        masked_log_softmax)
+from netmarl.nn import StackedLinear, StackedLSTMCell, affine, allow_recompiles, masked_log_softmax
 from netmarl.nn.aot import AOTStep
 
 __all__ = ["NetworkedPolicy", "Unrolled", "ActStep", "Evaluated"]

@@ -15,15 +15,33 @@ from typing import Any
 
 from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError
 
-__all__ = ["make", "make_parallel_env", "env_config", "SCENARIOS", "ScenarioEntry", "BatchedEnv", "EnvSpec",
-           "EnvStateError", "scenario_names"]
+__all__ = ["make", "make_parallel_env", "env_config", "SCENARIOS", "ScenarioEntry",
+           "BatchedEnv", "EnvSpec", "EnvStateError", "scenario_names", "scenario_entry",
+           "scenario_family"]
 
 
 @dataclass(frozen=True)
 class ScenarioEntry:
-    """Where a scenario's factory lives and the facts ``netmarl scenarios`` prints."""
+    """Where a scenario's code lives, its family's facts, and what ``netmarl scenarios`` prints.
 
-    factory: str  # "module:function", imported on first use (SUMO is never imported early)
+    Attributes:
+        factory: ``"module:function"`` building the batched env, imported on first use (SUMO
+            is never imported early).
+        config: ``"module:function"`` validating overrides into the typed config, without
+            starting anything.
+        family: ``"cacc"`` (platoons) or ``"atsc"`` (traffic signals).
+        eval_actions: how a trained policy acts in evaluation by default: ``"argmax"`` (the
+            reference's CACC protocol) or ``"sampled"`` (its ATSC one).
+        records: what evaluation records: ``"platoon"`` (headway, speed and acceleration of
+            every vehicle per step) or ``"traffic"`` (queues, delays and trips per second).
+        agents, obs_sizes, action_sizes, episode, simulator, description: the printed facts.
+    """
+
+    factory: str
+    config: str
+    family: str
+    eval_actions: str
+    records: str
     agents: str
     obs_sizes: str
     action_sizes: str
@@ -32,19 +50,28 @@ class ScenarioEntry:
     description: str
 
 
+_CACC = dict(factory="netmarl.envs.cacc:make_cacc", config="netmarl.envs.cacc:cacc_config",
+             family="cacc", eval_actions="argmax", records="platoon")
+_ATSC = dict(factory="netmarl.envs.atsc:make_atsc", config="netmarl.envs.atsc:atsc_config",
+             family="atsc", eval_actions="sampled", records="traffic")
+
 SCENARIOS: dict[str, ScenarioEntry] = {
     "cacc_catchup": ScenarioEntry(
-        "netmarl.envs.cacc:make_cacc", "8 vehicles (chain)", "5", "4",
-        "600 x 0.1 s", "numpy", "platoon closes a 30-50 m gap behind a 15 m/s leader"),
+        **_CACC, agents="8 vehicles (chain)", obs_sizes="5", action_sizes="4",
+        episode="600 x 0.1 s", simulator="numpy",
+        description="platoon closes a 30-50 m gap behind a 15 m/s leader"),
     "cacc_slowdown": ScenarioEntry(
-        "netmarl.envs.cacc:make_cacc", "8 vehicles (chain)", "5", "4",
-        "600 x 0.1 s", "numpy", "platoon follows a leader slowing from 22.5-37.5 to 15 m/s"),
+        **_CACC, agents="8 vehicles (chain)", obs_sizes="5", action_sizes="4",
+        episode="600 x 0.1 s", simulator="numpy",
+        description="platoon follows a leader slowing from 22.5-37.5 to 15 m/s"),
     "atsc_grid": ScenarioEntry(
-        "netmarl.envs.atsc:make_atsc", "25 intersections (5x5 grid)", "12", "5",
-        "720 x 5 s", "SUMO", "synthetic grid, four time-varying OD flow groups"),
+        **_ATSC, agents="25 intersections (5x5 grid)", obs_sizes="12", action_sizes="5",
+        episode="720 x 5 s", simulator="SUMO",
+        description="synthetic grid, four time-varying OD flow groups"),
     "atsc_monaco": ScenarioEntry(
-        "netmarl.envs.atsc:make_atsc", "28 intersections (directed graph)", "2-22", "2-6",
-        "720 x 5 s", "SUMO", "Monaco city centre (MoST crop), heterogeneous junctions"),
+        **_ATSC, agents="28 intersections (directed graph)", obs_sizes="2-22",
+        action_sizes="2-6", episode="720 x 5 s", simulator="SUMO",
+        description="Monaco city centre (MoST crop), heterogeneous junctions"),
 }
 
 
@@ -52,10 +79,27 @@ def scenario_names() -> list[str]:
     return list(SCENARIOS)
 
 
-def _entry(name: str) -> ScenarioEntry:
+def scenario_entry(name: str) -> ScenarioEntry:
+    """The registry entry of scenario ``name``.
+
+    Raises:
+        ValueError: an unknown name (one line listing the valid ones).
+    """
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; valid scenarios: {', '.join(SCENARIOS)}")
     return SCENARIOS[name]
+
+
+def scenario_family(name: str) -> str | None:
+    """``"cacc"``, ``"atsc"``, or None for a name the registry does not know (results may
+    name scenarios of other versions)."""
+    entry = SCENARIOS.get(name)
+    return entry.family if entry is not None else None
+
+
+def _load(ref: str) -> Any:
+    module, func = ref.split(":")
+    return getattr(importlib.import_module(module), func)
 
 
 def env_config(name: str, **overrides: Any) -> Any:
@@ -64,21 +108,10 @@ def env_config(name: str, **overrides: Any) -> Any:
     Raises:
         ValueError: an unknown scenario, key or out-of-range value (one line).
     """
-    _entry(name)
+    entry = scenario_entry(name)
     if "scenario" in overrides:
         raise ValueError("'scenario' is set by the scenario name, not as an override")
-    from netmarl.config import build
-
-    if name.startswith("cacc_"):
-        from netmarl.envs.cacc import CACCConfig
-
-        return build(CACCConfig, {"scenario": name.removeprefix("cacc_"), **overrides},
-                     where=name)
-    from netmarl.envs.atsc.config import SCENARIO_DEFAULTS, ATSCConfig
-
-    scenario = name.removeprefix("atsc_")
-    return build(ATSCConfig, {"scenario": scenario, **SCENARIO_DEFAULTS[scenario],
-                              **overrides}, where=name)
+    return _load(entry.config)(name, **overrides)
 
 
 def make(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
@@ -92,14 +125,13 @@ def make(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = Tr
         autoreset: restart a copy inside ``step`` when it reports done (see ``envs.base``).
         **overrides: scenario config keys (validated; unknown keys are errors).
     """
-    entry = _entry(name)
+    entry = scenario_entry(name)
     if not isinstance(num_envs, int) or num_envs < 1:
         raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
     if mode not in ("train", "test"):
         raise ValueError(f"mode must be 'train' or 'test', got {mode!r}")
-    module, func = entry.factory.split(":")
-    factory = getattr(importlib.import_module(module), func)
-    return factory(name, num_envs=num_envs, mode=mode, autoreset=autoreset, **overrides)
+    return _load(entry.factory)(name, num_envs=num_envs, mode=mode, autoreset=autoreset,
+                                **overrides)
 
 
 def make_parallel_env(name: str, mode: str = "train", **overrides: Any):

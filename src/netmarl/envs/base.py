@@ -32,12 +32,17 @@ import numpy as np
 
 from netmarl.graph import AgentGraph
 
-__all__ = ["EnvSpec", "BatchedEnv", "EnvStateError", "resolve_seeds", "check_actions",
-           "ensure_steppable"]
+__all__ = ["EnvSpec", "BatchedEnv", "EnvStateError", "SimulatorError", "resolve_seeds",
+           "check_actions", "ensure_steppable"]
 
 
 class EnvStateError(RuntimeError):
     """The environment was used out of order (step before reset, step on a done copy)."""
+
+
+class SimulatorError(RuntimeError):
+    """A simulator copy failed (a SUMO worker died, hung or raised). The trainer survives a
+    few in a row by restarting every copy's episode (``max_env_restarts``)."""
 
 
 @dataclass(frozen=True)
@@ -182,7 +187,7 @@ class BatchedEnv(ABC):
     def metrics(self) -> dict[str, np.ndarray]:
         """Physical quantities of the current state, batched over copies (for recording)."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - a default: numpy scenarios hold no resources
         """Release simulator resources (no-op for pure numpy scenarios)."""
 
     def __enter__(self) -> BatchedEnv:

@@ -29,11 +29,10 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from netmarl.config import StrictModel, build
-from netmarl.envs.base import (BatchedEnv, EnvSpec, check_actions, ensure_steppable,
-                               resolve_seeds)
+from netmarl.envs.base import BatchedEnv, EnvSpec, check_actions, ensure_steppable, resolve_seeds
 from netmarl.graph import AgentGraph
 
-__all__ = ["CACCConfig", "CACCEnv", "make_cacc", "ACTION_GAINS", "ovm_speed"]
+__all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed"]
 
 #: (alpha, beta) of the OVM controller for actions 0..3 (env_spec 4.2).
 ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
@@ -288,11 +287,15 @@ class CACCEnv(BatchedEnv):
                 "collided": self._collided.copy(), "step": self._t.copy()}
 
 
+def cacc_config(name: str, **overrides: Any) -> CACCConfig:
+    """The validated :class:`CACCConfig` of ``"cacc_catchup"`` or ``"cacc_slowdown"``."""
+    if "scenario" in overrides:
+        raise ValueError("'scenario' is set by the scenario name, not as an override")
+    return build(CACCConfig, {"scenario": name.removeprefix("cacc_"), **overrides}, where=name)
+
+
 def make_cacc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
               **overrides: Any) -> CACCEnv:
     """Factory behind ``netmarl.envs.make("cacc_catchup" | "cacc_slowdown", ...)``."""
-    scenario = name.removeprefix("cacc_")
-    if "scenario" in overrides:
-        raise ValueError("'scenario' is set by the scenario name, not as an override")
-    cfg = build(CACCConfig, {"scenario": scenario, **overrides}, where=name)
-    return CACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset)
+    return CACCEnv(cacc_config(name, **overrides), num_envs=num_envs, mode=mode,
+                   autoreset=autoreset)

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from netmarl.envs import scenario_family
 from netmarl.experiments.stats import moving_average, moving_std, subsample_indices
 
 __all__ = ["Run", "find_runs", "collect_tables", "export_tables", "load_tables", "read_tables",
@@ -188,7 +189,7 @@ def _traffic_rows(runs: list[Run]) -> Rows:
     groups: dict[tuple[str, str], list[tuple[np.ndarray, dict[str, np.ndarray]]]] = \
         defaultdict(list)
     for run in runs:
-        if run.scenario.startswith("atsc"):
+        if scenario_family(run.scenario) == "atsc":
             series = _run_traffic(run)
             if series is not None:
                 groups[run.scenario, run.method].append(series)
@@ -212,7 +213,7 @@ def _cacc_rows(runs: list[Run]) -> Rows:
     rows: Rows = []
     for run in runs:  # sorted by seed within a method: the lowest seed comes first
         key = (run.scenario, run.method)
-        if not run.scenario.startswith("cacc") or key in seen or "__" in run.method:
+        if scenario_family(run.scenario) != "cacc" or key in seen or "__" in run.method:
             continue  # grid variants are left out: the figure shows one run per algorithm
         cols = _read_csv_columns(run.path / "eval" / "traffic.csv")
         if "episode_seed" not in cols:

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from netmarl.envs import scenario_family
 from netmarl.experiments.collect import read_tables
 
 __all__ = ["plot_all", "PALETTE", "DISPLAY_NAMES", "SCENARIO_TITLES", "method_color",
@@ -203,7 +204,7 @@ def fig3(tables: dict[str, Rows], out: Path, formats: tuple[str, ...], band: str
 
 def fig8(tables: dict[str, Rows], out: Path, formats: tuple[str, ...], band: str) -> list[Path]:
     """Figure 8: ImagComm against NeurComm-2Hop on CACC (scenarios holding both)."""
-    rows = [r for r in tables["curves"] if r["scenario"].startswith("cacc")
+    rows = [r for r in tables["curves"] if scenario_family(r["scenario"]) == "cacc"
             and r["method"] in ("imagcomm", "neurcomm_2hop")]
     both = {s for (s,), g in _group(rows, "scenario").items()
             if {r["method"] for r in g} == {"imagcomm", "neurcomm_2hop"}}

@@ -19,9 +19,16 @@ from typing import Any
 
 import numpy as np
 
+from netmarl.envs import scenario_family
 from netmarl.experiments.collect import export_tables, read_tables
-from netmarl.experiments.plots import (DISPLAY_NAMES, FIGURES, SCENARIO_TITLES, _method_key,
-                                       _scenario_key, display_name)
+from netmarl.experiments.plots import (
+    DISPLAY_NAMES,
+    FIGURES,
+    SCENARIO_TITLES,
+    _method_key,
+    _scenario_key,
+    display_name,
+)
 from netmarl.experiments.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, Aggregate, aggregate
 
 __all__ = ["write_report", "build_report", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_STEPS"]
@@ -200,7 +207,7 @@ def _table2(cells: dict[tuple[str, str], Rows]) -> list[str]:
     lines: list[str] = []
     header = ["metric", "method", "IQM [95% CI]", "mean ± std", "seeds", "training steps",
               "paper", "Δ IQM − paper"]
-    for scenario in [s for s in _scenarios(cells) if s.startswith("atsc")]:
+    for scenario in [s for s in _scenarios(cells) if scenario_family(s) == "atsc"]:
         rows = []
         for metric, label in TABLE2_METRICS.items():
             for m in _table1_methods(cells, scenario):

@@ -22,8 +22,16 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from netmarl.experiments.sweep import (RESULT_FIELDS, RESULT_TAIL, SweepPoint, SweepSpec,
-                                       failed_result, grid_columns, run_point, skipped_result)
+from netmarl.experiments.sweep import (
+    RESULT_FIELDS,
+    RESULT_TAIL,
+    SweepPoint,
+    SweepSpec,
+    failed_result,
+    grid_columns,
+    run_point,
+    skipped_result,
+)
 from netmarl.train import TrainingInterrupted
 
 __all__ = ["run_sweep", "SweepProgress", "RunFn"]
@@ -43,8 +51,14 @@ class SweepProgress:
 
     def __init__(self, total: int, capacity: int, enabled: bool = True) -> None:
         from rich.console import Console
-        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                   TimeElapsedColumn, TimeRemainingColumn)
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
         self.total, self.capacity = total, max(1, capacity)
         self.done = self.failed = 0

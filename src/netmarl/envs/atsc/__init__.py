@@ -34,7 +34,7 @@ from typing import Any
 from netmarl.config import build
 from netmarl.envs.atsc.config import SCENARIO_DEFAULTS, ATSCConfig
 
-__all__ = ["make_atsc", "ATSCConfig"]
+__all__ = ["make_atsc", "atsc_config", "ATSCConfig"]
 
 
 def make_atsc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
@@ -51,13 +51,19 @@ def make_atsc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool
     Returns:
         an :class:`~netmarl.envs.atsc.env.ATSCEnv`.
     """
+    from netmarl.envs.atsc.env import ATSCEnv
+
+    return ATSCEnv(atsc_config(name, **overrides), num_envs=num_envs, mode=mode,
+                   autoreset=autoreset)
+
+
+def atsc_config(name: str, **overrides: Any) -> ATSCConfig:
+    """The validated :class:`ATSCConfig` of ``name`` (its scenario's defaults, then
+    ``overrides``), without starting SUMO."""
     scenario = name.removeprefix("atsc_")
     if scenario not in SCENARIO_DEFAULTS:
         raise ValueError(f"unknown ATSC scenario {name!r}; valid: atsc_grid, atsc_monaco")
     if "scenario" in overrides:
         raise ValueError("'scenario' is set by the scenario name, not as an override")
-    cfg = build(ATSCConfig, {"scenario": scenario, **SCENARIO_DEFAULTS[scenario], **overrides},
-                where=name)
-    from netmarl.envs.atsc.env import ATSCEnv
-
-    return ATSCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset)
+    return build(ATSCConfig, {"scenario": scenario, **SCENARIO_DEFAULTS[scenario], **overrides},
+                 where=name)

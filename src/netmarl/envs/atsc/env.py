@@ -21,8 +21,14 @@ from netmarl.envs.atsc.layout import Layout, grid_layout, monaco_layout
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.sim import CopyFiles
 from netmarl.envs.atsc.workers import LocalCopies, WorkerPool
-from netmarl.envs.base import (BatchedEnv, EnvSpec, EnvStateError, check_actions,
-                               ensure_steppable, resolve_seeds)
+from netmarl.envs.base import (
+    BatchedEnv,
+    EnvSpec,
+    EnvStateError,
+    check_actions,
+    ensure_steppable,
+    resolve_seeds,
+)
 from netmarl.graph import AgentGraph
 
 __all__ = ["ATSCEnv", "scenario_parts"]

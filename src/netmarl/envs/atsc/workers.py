@@ -25,17 +25,18 @@ import sys
 import time
 import warnings
 import weakref
+from collections.abc import Mapping, Sequence
 from multiprocessing.connection import Connection
 from pathlib import Path
-from collections.abc import Mapping, Sequence
 from typing import Any
 
 from netmarl.envs.atsc.sim import SumoCopy
+from netmarl.envs.base import SimulatorError
 
 __all__ = ["WorkerError", "LocalCopies", "WorkerPool"]
 
 
-class WorkerError(RuntimeError):
+class WorkerError(SimulatorError):
     """A simulation copy failed (its SUMO died, raised, or its worker stopped answering)."""
 
 
