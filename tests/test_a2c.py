@@ -55,7 +55,8 @@ def _policy_and_batch(algo="neurcomm", T=6, B=2, seed=0):
 
 
 def test_recomputed_policy_equals_behaviour_policy():
-    """Q1 fixed and no batch-boundary double step: recomputation reproduces the rollout."""
+    """Q1 fixed and no batch-boundary double step (Q2; docs/algorithms.md, items 6 and 7):
+    recomputation reproduces the rollout."""
     tr, batch = _policy_and_batch()
     ev = tr.learner.recompute(batch)
     T, B, N = batch.actions.shape

@@ -1,4 +1,4 @@
-"""ATSC Grid and Monaco (issue 4; env_spec sections 1-3, 9, 11)."""
+"""ATSC Grid and Monaco (issue 4; docs/environments.md, "ATSC", "ATSC Grid", "ATSC Monaco")."""
 
 from __future__ import annotations
 
@@ -52,7 +52,8 @@ def monaco_env(**kw):
 
 
 def cycle_actions(env, t):
-    """The naive cycle of env_spec 11 for one copy: ``(t // 6) mod n_a``."""
+    """The naive cycle for one copy, ``(t // 6) mod n_a`` (docs/environments.md,
+    "ATSC: sanity numbers")."""
     return ((t // 6) % np.asarray(env.spec.action_sizes))[None, :]
 
 
@@ -88,7 +89,7 @@ def test_transition_strings(prev, new, expected):
     assert transition_state(None, new) == new
 
 
-def test_grid_flow_table_matches_env_spec_2_4():
+def test_grid_flow_table_matches_reference():
     flows = grid_flow_table(GridGeometry(), 1100, 925)
     by_slot = {}
     for _fid, src, dst, begin, _end, rate in flows:
@@ -106,7 +107,7 @@ def test_grid_flow_table_matches_env_spec_2_4():
     assert abs(sum(r for *_, r in flows) * 300 / 3600 - 3681) < 1
 
 
-def test_monaco_flows_match_env_spec_3_2():
+def test_monaco_flows_match_reference():
     flows = monaco.monaco_flow_table(325)
     assert len(flows) == 88
     per_slot = [sum(1 for f in flows if f[4] == 300 * s) for s in range(11)]
@@ -150,12 +151,12 @@ def test_grid_spec_graph_and_sizes(cache):
         assert len(env.layout.phases[0]) == 5 and env.layout.phases[0] == GRID_PHASES
 
 
-def test_monaco_layout_matches_env_spec_3_3():
+def test_monaco_layout_matches_reference():
     lay = monaco_layout(read_net(monaco.default_net_file()), dedupe=False)
     assert lay.agent_ids == tuple(MONACO_IDS)
     assert list(lay.obs_sizes) == MONACO_LINKS
     assert list(lay.action_sizes) == MONACO_N_A
-    # capacities of env_spec 3.7 (wave weight = 1 / cap)
+    # capacities of docs/environments.md, "ATSC Monaco: extended lanes" (wave weight = 1 / cap)
     i = MONACO_IDS.index("9431")
     caps = 1.0 / lay.wave_weight[:, i, :6].max(axis=0)
     assert caps == pytest.approx([10.005, 10.005, 3.425, 3.425, 16.089, 16.089], abs=1e-3)
@@ -497,8 +498,8 @@ def test_grid_size_parameter(cache):
         assert rew.sum() <= 0
 
 
-# ---------------------------------------------------------------------- sanity (env_spec 11)
-SANITY = {  # env_spec 11, seed 10000, reference code on SUMO 1.28.0
+# ---------------------------------------- sanity (docs/environments.md, "ATSC: sanity numbers")
+SANITY = {  # docs/environments.md, "ATSC: sanity numbers": seed 10000, reference code, SUMO 1.28.0
     "atsc_grid": dict(reward=-704.16, avg_queue=4.33, avg_speed=1.81, avg_wait=48.8,
                       departed=3001, arrived=2162, trip_wait=444),
     "atsc_monaco": dict(reward=-514.80, avg_queue=2.63, avg_speed=1.38, avg_wait=110,
@@ -508,10 +509,11 @@ SANITY = {  # env_spec 11, seed 10000, reference code on SUMO 1.28.0
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["atsc_grid", "atsc_monaco"])
-def test_full_episode_sanity_env_spec_11(cache, scenario):
-    """Naive 30 s cycle, seed 10000, 720 recorded steps, against env_spec 11's numbers.
+def test_full_episode_sanity_numbers(cache, scenario):
+    """Naive 30 s cycle, seed 10000, 720 recorded steps, against the reference's numbers
+    (docs/environments.md, "ATSC: sanity numbers").
 
-    With SUMO 1.28 (the version the spec measured) the numbers agree to their printed digits;
+    With SUMO 1.28 (the version they were measured with) the numbers agree to their printed digits;
     other SUMO versions change the traffic, so there only a loose 15 % band is asserted.
     """
     kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}
@@ -632,7 +634,8 @@ def _shown_first_step(fix):
 
 def test_fix_reset_phase_uses_sumo_start_state():
     start, faithful, phases = _shown_first_step(False)
-    assert faithful == [transition_state(p[0], p[-1]) for p in phases]  # env_spec 9.10
+    # reference: previous action 0 at reset (docs/environments.md, "ATSC: control step")
+    assert faithful == [transition_state(p[0], p[-1]) for p in phases]
     _, fixed, _ = _shown_first_step(True)
     assert fixed == [transition_state(s, p[-1]) for s, p in zip(start, phases)]
     assert fixed != faithful

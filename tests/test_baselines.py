@@ -9,7 +9,8 @@ from netmarl.cli import main
 
 
 def test_constant_levels_reproduce_the_reference_catchup_values(tmp_path):
-    # env_spec 4.4, seed 12: action 3 -> -29.646 per step; actions 0 and 2 -> -171.172
+    # docs/environments.md, "CACC: reference values", seed 12: action 3 -> -29.646 per step;
+    # actions 0 and 2 -> -171.172
     for level, want in [(3, -29.646), (0, -171.172), (2, -171.172)]:
         s = evaluate_controller("cacc_catchup", f"ovm_{level}", tmp_path, seeds=[12])
         assert s["mean_reward"] == pytest.approx(want, abs=1e-3)

@@ -1,4 +1,5 @@
-"""CACC against the reference values of env_spec section 4.4 (seed 12) and invariants."""
+"""CACC against the reference values (seed 12; docs/environments.md, "CACC: reference values")
+and invariants."""
 
 import numpy as np
 import pytest

@@ -24,7 +24,8 @@ def test_grid_distances_are_manhattan(n_rows, n_cols):
 
 
 def test_grid_neighbour_order_matches_reference():
-    # env_spec section 2.6: N, E, S, W, skipping missing sides.
+    # docs/environments.md, "ATSC Grid: neighbours and distances": N, E, S, W, skipping missing
+    # sides.
     g = AgentGraph.grid(5, 5)
     names = lambda a: [g.agent_ids[j] for j in g.listed_neighbors[g.index[a]]]  # noqa: E731
     assert names("nt1") == ["nt6", "nt2"]

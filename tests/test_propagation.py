@@ -80,8 +80,9 @@ def coupled_delay(d, k):
 
 @pytest.mark.parametrize("k", [2, 3])
 def test_k_step_imagination(k):
-    """Local rolls (A14) carry no farther information than k = 1; neighbour-coupled rolls
-    bring distant information earlier (the paper's Proposition 1)."""
+    """Local rolls (A14 in docs/algorithms.md, "ImagComm readings") carry no farther information
+    than k = 1; neighbour-coupled rolls bring distant information earlier (the paper's
+    Proposition 1)."""
     graph = AgentGraph.chain(7)
     d = graph.distances
     local = build_policy("imagcomm", spec_for(graph), graph, hidden=16, seed=3,

@@ -147,7 +147,7 @@ def test_play_samples_when_asked_and_takes_the_arg_max_by_default():
         results, _, _ = play(policy, "cacc_catchup", {}, seeds, None, False, **kw)
         return [r.mean_reward for r in results]
 
-    assert rewards() == rewards(greedy=True)  # CACC default: arg-max (algo_spec 4.2)
+    assert rewards() == rewards(greedy=True)  # CACC: arg-max (docs/algorithms.md, "Evaluation")
     sampled = rewards(greedy=False, generator=torch.Generator().manual_seed(0))
     assert sampled == rewards(greedy=False, generator=torch.Generator().manual_seed(0))
     assert sampled != rewards()

@@ -3,9 +3,10 @@
 * ATSC: ``greedy`` (per node, the phase whose green links carry the most wave) and
   ``fixed_time`` (each node cycles through its phases), from :mod:`netmarl.envs.atsc.controllers`;
 * CACC: ``ovm_0`` .. ``ovm_3``, every vehicle holding one constant (alpha, beta) level of the OVM
-  controller (env_spec 4.2). A constant level can score better than a learned policy that
-  sometimes collides (a collision costs -1000 per vehicle per step for the rest of its 60-step
-  block), which is why the reproduction reports them beside the learned methods.
+  controller (docs/environments.md, "CACC: dynamics"). A constant level can score better than a
+  learned policy that sometimes collides (a collision costs -1000 per vehicle per step for the
+  rest of its 60-step block), which is why the reproduction reports them beside the learned
+  methods.
 
 Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` so that ``netmarl report`` shows
 them in the same tables.

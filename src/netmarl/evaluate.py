@@ -1,4 +1,5 @@
-"""Frozen-policy evaluation on held-out seeds (algo_spec 4.2) and the paper's metrics.
+"""Frozen-policy evaluation on held-out seeds and the paper's metrics (docs/algorithms.md,
+"Evaluation").
 
 ``evaluate(run_dir)`` loads the run's config and newest checkpoint, plays one test-mode episode
 per seed (default 2000, 2010, ..., 2490: the reference's 50 evaluation seeds), CACC with arg-max
@@ -10,8 +11,9 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 * ``summary.json``: mean and std over episodes of the per-step global reward (Table 1's R-bar),
   and for ATSC the time-averaged queue, speed and intersection delay and the mean trip delay
   (Table 2);
-* CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step (env_spec
-  4.6); ATSC ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip).
+* CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step; ATSC
+  ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip); columns in
+  docs/environments.md, "CACC: recorded metrics" and "ATSC: recorded metrics".
 """
 
 from __future__ import annotations

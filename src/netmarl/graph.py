@@ -1,13 +1,15 @@
 """AgentGraph: who talks to whom in a networked multi-agent system.
 
 Agent ``i`` *lists* its neighbours ``N_i``: the agents it receives states, fingerprints and
-messages from. Lists may be directed (Monaco, env_spec section 3.3: ``i`` lists ``j`` does not
-imply ``j`` lists ``i``). Hop distances are breadth-first depths along the lists, ``-1`` where
-no path exists, exactly as the reference computes them (env_spec 3.4).
+messages from. Lists may be directed (Monaco: ``i`` lists ``j`` does not imply ``j`` lists
+``i``). Hop distances are breadth-first depths along the lists, ``-1`` where no path exists,
+exactly as the reference computes them (docs/environments.md, "ATSC Monaco: neighbours and
+distances").
 
 The model side reads neighbours in ascending agent index (the reference's ``neighbor_mask``
-order, algo_spec 2.4); ``listed`` order is kept for code that needs the scenario's own order
-(the reference IA2C observation concatenation, algo_spec Q5).
+order, docs/algorithms.md, item 3); ``listed`` order is kept for code that needs the scenario's
+own order (the reference IA2C observation concatenation, quirk Q5 in docs/algorithms.md,
+"Reference quirks").
 
 Example:
     >>> g = AgentGraph.chain(4)
@@ -83,7 +85,8 @@ class AgentGraph:
 
     @classmethod
     def chain(cls, n: int, prefix: str = "v") -> AgentGraph:
-        """A platoon: vehicle ``i`` listens to ``i - 1`` and ``i + 1`` (env_spec 4.5)."""
+        """A platoon: vehicle ``i`` listens to ``i - 1`` and ``i + 1``
+        (docs/environments.md, "CACC: platoon and constants")."""
         if n < 1:
             raise ValueError(f"chain needs n >= 1, got {n}")
         return cls.from_indices([[j for j in (i - 1, i + 1) if 0 <= j < n] for i in range(n)],
@@ -91,7 +94,8 @@ class AgentGraph:
 
     @classmethod
     def grid(cls, n_rows: int, n_cols: int, prefix: str = "nt") -> AgentGraph:
-        """An ``n_rows x n_cols`` lattice named as the ATSC Grid (env_spec 2.1, 2.6).
+        """An ``n_rows x n_cols`` lattice named as the ATSC Grid (docs/environments.md,
+        "ATSC Grid").
 
         Node ``k`` (1-based) sits at row ``(k-1) // n_cols`` (south to north) and column
         ``(k-1) % n_cols`` (west to east); neighbours are listed North, East, South, West.
@@ -186,7 +190,7 @@ class AgentGraph:
     def k_hop(self, k: int) -> AgentGraph:
         """The graph whose neighbours are all agents at hop distance ``1..k`` (ascending).
 
-        Used by NeurComm-2Hop (algo_spec 3.4).
+        Used by NeurComm-2Hop (docs/algorithms.md, "NeurComm-2Hop reading").
         """
         if k < 1:
             raise ValueError(f"k_hop needs k >= 1, got {k}")

@@ -1,7 +1,8 @@
 """Acting with a frozen policy: whole episodes over a batch of env copies.
 
-Used by evaluation (algo_spec 4.2) and by the trainer's per-episode deterministic test runs
-(the reference's CACC learning curve, algo_spec 4.1).
+Used by evaluation (docs/algorithms.md, "Evaluation") and by the trainer's per-episode
+deterministic test runs (the reference's CACC learning curve: docs/algorithms.md,
+"Learning curves").
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Training: presets, the typed run config, the rollout/update loop, logging and resume.
 
 One :class:`Trainer` owns one run: ``B`` env copies, the networked policy, the A2C learner, the
-run folder. Its loop (algo_spec 1.1) is: collect ``T_B`` control steps from every copy, one
-update, log the episodes that ended, checkpoint every ``checkpoint_every`` updates.
+run folder. Its loop (docs/algorithms.md, "Training loop") is: collect ``T_B`` control steps
+from every copy, one update, log the episodes that ended, checkpoint every ``checkpoint_every``
+updates.
 """
 
 from __future__ import annotations
@@ -73,8 +74,9 @@ class TrainConfig(StrictModel):
     episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
     decision_interval: int = Field(
         1, ge=1, description="control steps each decision is held for (the env keeps its own "
-        "steps and rewards; the policy decides every k of them, and is credited with the sum "
-        "of the k rewards); evaluation holds actions the same way")
+        "steps and rewards; the policy decides every k of them, is credited with the sum of "
+        "the k rewards and discounted by a2c.gamma ** k); evaluation holds actions the same "
+        "way")
     reuse_rollout_graph: bool | None = Field(
         None, description="train on the rollout's own autograd graph instead of recomputing the "
         "batch (same gradients); None: only when num_envs >= 4, where it is faster")
@@ -261,7 +263,8 @@ class Trainer:
         self.policy = build_policy(cfg.algo, spec, self.env.graph, hidden=cfg.a2c.hidden,
                                    options=cfg.protocol, seed=cfg.seed)
         self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
-                                  cfg.total_steps, seed=cfg.seed)
+                                  cfg.total_steps, seed=cfg.seed,
+                                  steps_per_decision=cfg.decision_interval)
         if cfg.compile:
             self.policy.enable_compile()
             self.learner.enable_compile()
@@ -407,7 +410,8 @@ class Trainer:
 
     def _test_episodes(self, ended: list[dict[str, Any]]) -> None:
         """Greedy, test-mode episodes on the seeds of the training episodes that just ended
-        (the reference CACC learning curve, algo_spec 4.1); they do not count as steps."""
+        (the reference CACC learning curve, docs/algorithms.md, "Learning curves"); they do not
+        count as steps."""
         seeds = [row["seed"] for row in ended]
         env = make_env(self.config, len(seeds), "test")
         try:

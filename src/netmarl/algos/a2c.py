@@ -132,8 +132,8 @@ def spatial_weights(distances: np.ndarray, coop_gamma: float) -> torch.Tensor:
 
     ``coop_gamma < 0``: every agent gets the global reward (``W = 1``). Otherwise
     ``W[i, j] = coop_gamma ** d(i, j)``, with unreachable agents (``d = -1``) left out
-    (algo_spec 1.3). ``coop_gamma = 0`` is the purely local reward (``0 ** 0 = 1``); the
-    reference crashes there.
+    (docs/algorithms.md, item 8). ``coop_gamma = 0`` is the purely local reward
+    (``0 ** 0 = 1``); the reference crashes there.
     """
     d = torch.as_tensor(np.array(distances), dtype=torch.float64)
     if coop_gamma < 0:
@@ -151,7 +151,7 @@ def training_rewards(rewards: torch.Tensor, weights: torch.Tensor, reward_norm: 
 
 def nstep_returns(rewards: torch.Tensor, done: torch.Tensor, bootstrap: torch.Tensor,
                   gamma: float) -> torch.Tensor:
-    """All-n-step bootstrapped returns (algo_spec 1.4), ``[T, B, N]``.
+    """All-n-step bootstrapped returns (docs/algorithms.md, item 9), ``[T, B, N]``.
 
     ``R_t = r~_t + gamma (1 - done_t) R_{t+1}``, with ``R_T = bootstrap``.
     """
@@ -203,11 +203,15 @@ class A2CLearner:
         total_steps: the run's budget (learning-rate and entropy schedules).
         seed: seeds the minibatch order (drawn afresh from ``(seed, env step, epoch)``, so a
             resumed run repeats it without extra state).
+        steps_per_decision: control steps a decision is held for: ``config.gamma`` discounts
+            one control step, so one held decision is discounted by ``gamma ** k`` and the
+            horizon in seconds does not depend on the decision interval.
     """
 
     def __init__(self, policy: NetworkedPolicy, config: A2CConfig, distances: np.ndarray,
-                 total_steps: int, seed: int = 0):
+                 total_steps: int, seed: int = 0, steps_per_decision: int = 1):
         self.policy, self.config, self.total_steps, self.seed = policy, config, total_steps, seed
+        self.gamma = config.gamma ** steps_per_decision
         self.optimizer = torch.optim.RMSprop(policy.parameters(), lr=config.lr,
                                              alpha=config.rms_alpha, eps=config.rms_eps,
                                              foreach=True)
@@ -255,11 +259,11 @@ class A2CLearner:
             rewards = training_rewards(batch.rewards, self.weights, cfg.reward_norm,
                                        cfg.reward_clip)
             if cfg.gae_lambda == 1.0:  # A2C's n-step returns, exactly
-                returns = nstep_returns(rewards, batch.done, batch.bootstrap, cfg.gamma)
+                returns = nstep_returns(rewards, batch.done, batch.bootstrap, self.gamma)
                 advantages = returns - batch.values
             else:
                 advantages, returns = gae_advantages(rewards, batch.done, batch.values,
-                                                     batch.bootstrap, cfg.gamma, cfg.gae_lambda)
+                                                     batch.bootstrap, self.gamma, cfg.gae_lambda)
             if cfg.advantage_norm:
                 advantages = normalize_advantages(advantages)
         steps = []

@@ -1,6 +1,6 @@
 """What every communication protocol shares: the context it is built from and its interface.
 
-A protocol decides only what enters each agent's LSTM cell (algo_spec section 2):
+A protocol decides only what enters each agent's LSTM cell (docs/algorithms.md, "Protocols"):
 
 * :meth:`CommProtocol.encode` runs once over a whole ``[T, B]`` batch and returns the *static*
   part of the LSTM input (everything that does not depend on the recurrent state: state and

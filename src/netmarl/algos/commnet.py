@@ -1,4 +1,4 @@
-"""CommNet (MA2C_CNET): mean-pooled hidden-state communication (algo_spec 2.5).
+"""CommNet (MA2C_CNET): mean-pooled hidden-state communication (docs/algorithms.md, "Protocols").
 
 PROTOCOL: LSTM input is the *sum* ``act(FC([s_i, s_{N_i}])) + FC(mean_{j in N_i} h_{j,t-1})``
 with a linear message term. ``act`` is relu as in the reference PyTorch code; the TF code and the

@@ -1,4 +1,4 @@
-"""DIAL (MA2C_DIAL): differentiable inter-agent learning (algo_spec 2.6).
+"""DIAL (MA2C_DIAL): differentiable inter-agent learning (docs/algorithms.md, "Protocols").
 
 PROTOCOL: LSTM input is the *sum*::
 

@@ -1,9 +1,11 @@
-"""IA2C: independent A2C learners that observe their neighbourhood (algo_spec 2.1).
+"""IA2C: independent A2C learners that observe their neighbourhood (docs/algorithms.md,
+"Protocols").
 
 PROTOCOL: no communication. Agent ``i`` encodes its neighbourhood's raw states
 ``x = relu(FC([s_i, s_{N_i}]))`` and feeds ``x`` to its LSTM. The reference environment builds
-``s_{V_i}`` in neighbour-list order (Q5); we concatenate in ascending index order, a fixed
-permutation of the inputs that changes nothing but bit-exactness.
+``s_{V_i}`` in neighbour-list order (quirk Q5, docs/algorithms.md, "Reference quirks"); we
+concatenate in ascending index order, a fixed permutation of the inputs that changes nothing but
+bit-exactness.
 """
 
 from __future__ import annotations

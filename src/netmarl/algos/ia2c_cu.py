@@ -1,4 +1,5 @@
-"""IA2C-CU: consensus update (algo_spec 2.3; config agent ``ma2c_cu`` in the reference).
+"""IA2C-CU: consensus update (docs/algorithms.md, "Protocols"; config agent ``ma2c_cu`` in the
+reference).
 
 PROTOCOL: no communication; agent ``i`` sees only its own state, ``relu(FC(s_i))`` -> LSTM.
 After every optimiser step, agent ``i``'s LSTM parameters are replaced by their mean over

@@ -1,4 +1,5 @@
-"""IA2C-FP: IA2C plus the neighbours' fingerprints (their previous policies; algo_spec 2.2).
+"""IA2C-FP: IA2C plus the neighbours' fingerprints (their previous policies;
+docs/algorithms.md, "Protocols").
 
 PROTOCOL: ``[relu(FC(s_{V_i})), relu(FC(pi_{N_i,t-1}))]`` (128) enters the LSTM. Agents without
 neighbours have only the state branch (their fingerprint inputs are masked to zero).

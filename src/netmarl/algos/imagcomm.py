@@ -1,5 +1,6 @@
 """ImagComm: predictive communication by imagination (paper sections 4.3-4.4, App. B;
-algo_spec 3.2 for the concrete architecture, 3.3 for the readings chosen).
+docs/algorithms.md, "ImagComm in detail" for the concrete architecture, "ImagComm readings" for
+the readings chosen).
 
 PROTOCOL, per agent ``j`` at step ``t`` (all widths 64), on top of NeurComm::
 

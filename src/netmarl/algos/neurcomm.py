@@ -1,4 +1,4 @@
-"""NeurComm (MA2C_NC): differentiable neural communication (algo_spec 2.4).
+"""NeurComm (MA2C_NC): differentiable neural communication (docs/algorithms.md, "Protocols").
 
 PROTOCOL, per agent ``i`` with neighbours ``N_i`` (ascending index), per step ``t``::
 

@@ -1,4 +1,5 @@
-"""NeurComm-2Hop: NeurComm over the two-hop neighbourhood (algo_spec 3.4, paper App. C).
+"""NeurComm-2Hop: NeurComm over the two-hop neighbourhood (paper App. C; docs/algorithms.md,
+"NeurComm-2Hop reading").
 
 PROTOCOL: exactly :class:`~netmarl.algos.neurcomm.NeurComm`, but every neighbour set is
 ``{j : 1 <= d(i, j) <= 2}`` (the 2-hop mask left commented out in the reference CACC env): state

@@ -1,6 +1,6 @@
 """The networked actor-critic shared by every algorithm: protocol -> LSTM -> actor and critic.
 
-Per agent ``i`` (algo_spec section 2, "Common heads"):
+Per agent ``i`` (docs/algorithms.md, items 4 and 5):
 
 * LSTM: ``(h_{i,t}, c_{i,t}) = LSTMCell(x_{i,t}, (h, c)_{i,t-1} * (1 - first_t))`` where the
   protocol builds ``x_{i,t}`` and ``first_t`` marks the first step of an episode;
@@ -8,8 +8,9 @@ Per agent ``i`` (algo_spec section 2, "Common heads"):
 * critic: ``V_i = FC([h_{i,t}, one-hot(a_{j,t}) for j in N_i])`` with the neighbours' *current*
   sampled actions.
 
-Reference quirk Q1 (algo_spec 5.1) is fixed: the rollout's value comes from the same hidden state
-as its policy, in one call, instead of a second LSTM step on the same observation.
+Reference quirk Q1 (docs/algorithms.md, "Reference quirks") is fixed: the rollout's value comes
+from the same hidden state as its policy, in one call, instead of a second LSTM step on the same
+observation.
 
 Shapes: ``T`` steps, ``B`` env copies, ``N`` agents, ``S`` = S_max, ``A`` = A_max, ``H`` hidden.
 Environment-facing tensors are ``[T, B, N, *]``; inside, agent-first ``[N, T*B, *]``.
@@ -242,7 +243,8 @@ class NetworkedPolicy(nn.Module):
             ) -> ActStep:
         """One decision: ``obs [B, N, S]``, ``fingerprints [B, N, A]``, ``first [B]``.
 
-        Actions are sampled (``greedy=False``) or the arg-max (CACC evaluation, algo_spec 4.2).
+        Actions are sampled (``greedy=False``) or the arg-max (CACC evaluation,
+        docs/algorithms.md, "Evaluation").
         """
         return self._decide(obs, fingerprints, first, state, generator, greedy)[0]
 
@@ -253,7 +255,7 @@ class NetworkedPolicy(nn.Module):
 
         A2C is on-policy with one update per batch, so the rollout's forward pass *is* the
         training forward pass: keeping its graph saves recomputing the batch (the reference's
-        "training recomputation", algo_spec 1.7) and gives the same gradients.
+        "training recomputation", docs/algorithms.md, item 12) and gives the same gradients.
         """
         return self._decide(obs, fingerprints, first, state, generator, greedy=False)
 
@@ -262,5 +264,6 @@ class NetworkedPolicy(nn.Module):
                         first: torch.Tensor, state: State,
                         generator: torch.Generator | None = None) -> torch.Tensor:
         """``V(h_{t_B}, fresh a_N)`` for the step after a batch, ``[B, N]``, without moving
-        the rollout state (the reference's double step at batch boundaries, Q2, is avoided)."""
+        the rollout state (the reference's double step at batch boundaries, Q2, is avoided;
+        docs/algorithms.md, item 7)."""
         return self.act(obs, fingerprints, first, state, generator).value

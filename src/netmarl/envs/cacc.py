@@ -1,21 +1,22 @@
 """CACC Catch-up and Slow-down: platoons of OVM-controlled vehicles, natively batched in numpy.
 
-Faithful to the reference ``envs/cacc_env.py`` as env_spec section 4 describes it:
+Faithful to the reference ``envs/cacc_env.py`` (docs/environments.md, "CACC"):
 
 * vehicles ``i = 0..N-1`` follow an uncontrolled leader with speed profile ``v0[t]``;
 * each agent picks one of four (alpha, beta) gain pairs of an optimal-velocity-model controller
-  (section 4.2); speeds are clipped to ``[0, v_max]``; headways follow a trapezoidal update;
+  ("CACC: dynamics"); speeds are clipped to ``[0, v_max]``; headways follow a trapezoidal update;
 * reward ``-(h-h*)^2 - a (v-v*)^2 - b u^2`` plus, in training mode only, the potential-collision
-  cost ``-5 min(h-10, 0)^2`` (section 4.3);
+  cost ``-5 min(h-10, 0)^2`` ("CACC: reward");
 * a headway below ``h_min`` freezes the platoon; every agent then gets ``-G`` per step until the
   next multiple of ``done_granularity`` (60) steps, where the episode ends;
 * an episode with seed ``s`` draws one ``numpy.random.RandomState(s).rand()`` value ``U``
-  (section 4.4): catch-up starts the first gap at ``h* (1.5 + U)``, slow-down starts every speed at
-  ``v* (1.5 + U)`` with the leader slowing linearly to ``v*`` over 30 s.
+  ("CACC: initial conditions"): catch-up starts the first gap at ``h* (1.5 + U)``, slow-down
+  starts every speed at ``v* (1.5 + U)`` with the leader slowing linearly to ``v*`` over 30 s.
 
-Reference quirks kept by default (env_spec section 9, items 12): slow-down may start above
-``v_max`` so that the first step clips the speed and reports a large fake deceleration. Set
-``fix_reference_quirks=True`` to cap the initial speed (followers and leader) at ``v_max``.
+Reference quirks kept by default (docs/environments.md, "CACC: reference quirks"): slow-down
+may start above ``v_max`` so that the first step clips the speed and reports a large fake
+deceleration. Set ``fix_reference_quirks=True`` to cap the initial speed (followers and leader) at
+``v_max``.
 
 All copies of the batch advance with array operations: there is no loop over copies or vehicles.
 """
@@ -34,14 +35,15 @@ from netmarl.graph import AgentGraph
 
 __all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed"]
 
-#: (alpha, beta) of the OVM controller for actions 0..3 (env_spec 4.2).
+#: (alpha, beta) of the OVM controller for actions 0..3 (docs/environments.md, "CACC: dynamics").
 ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
 
 N_FEATURES = 5
 
 
 class CACCConfig(StrictModel):
-    """Constants of the CACC scenarios (env_spec 4.1); defaults are the reference values."""
+    """Constants of the CACC scenarios; defaults are the reference values (docs/environments.md,
+    "CACC: platoon and constants")."""
 
     scenario: Literal["catchup", "slowdown"] = "catchup"
     n_vehicles: int = Field(8, ge=2, description="platoon size N (agents)")
@@ -81,7 +83,7 @@ class CACCConfig(StrictModel):
 
 
 def ovm_speed(h: np.ndarray, cfg: CACCConfig) -> np.ndarray:
-    """Optimal-velocity target speed V(h) (env_spec 4.2), elementwise.
+    """Optimal-velocity target speed V(h) (docs/environments.md, "CACC: dynamics"), elementwise.
 
     ``V = v_max / 2 (1 - cos(pi (h - h_st) / (h_go - h_st)))`` on ``[h_st, h_go]``, 0 below and
     ``v_max`` above. Clipping ``h`` to ``h_st`` gives the lower branch exactly (cos(0) = 1), so
@@ -179,7 +181,8 @@ class CACCEnv(BatchedEnv):
         return np.concatenate([leader[:, None], v[:, :-1]], axis=1)
 
     def _observe(self) -> np.ndarray:
-        """The five features of env_spec 4.5 at the current step, ``[B, N, 5]`` float32.
+        """The five features (docs/environments.md, "CACC: observation") at the current step,
+        ``[B, N, 5]`` float32.
 
         Also keeps the predecessor speeds and OVM speeds of this state for the next
         :meth:`step`, which needs the same two arrays (every state change ends here).
@@ -242,7 +245,8 @@ class CACCEnv(BatchedEnv):
         return obs, reward.astype(np.float32), done, info
 
     def _reward(self) -> np.ndarray:
-        """Per-vehicle reward ``[B, N]`` of env_spec 4.3 at the current (post-step) state."""
+        """Per-vehicle reward ``[B, N]`` at the current (post-step) state (docs/environments.md,
+        "CACC: reward")."""
         cfg = self.config
         h, v, u = self._h, self._v, self._u
         r = (-(h - cfg.headway_target) ** 2 - cfg.reward_v * (v - cfg.speed_target) ** 2

@@ -42,9 +42,10 @@ TABLE_NAMES = ("runs", "curves", "atsc_traffic", "cacc_episode")
 SUMMARY_METRICS = ("mean_reward", "std_reward", "collisions", "avg_queue_length",
                    "avg_speed_mps", "avg_intersection_delay_s", "trip_delay_s",
                    "trip_duration_s")
-CURVE_WINDOW = 100      # episodes (paper sec. 5.2, algo_spec 4.1)
+CURVE_WINDOW = 100      # episodes (paper sec. 5.2; docs/algorithms.md, "Learning curves")
 CURVE_POINTS = 300      # points kept per run in curves.csv
-TRAFFIC_WINDOW = 60     # seconds (the reference notebook's rolling window, algo_spec 4.3)
+TRAFFIC_WINDOW = 60     # seconds (reference notebook's rolling window; docs/algorithms.md,
+#                         "Evaluation")
 TRAFFIC_EVERY = 10      # seconds between kept points of atsc_traffic.csv
 EPISODE_POINTS = 200    # time points kept of the CACC evaluation episode
 _SEED_RE = re.compile(r"^seed(\d+)$")

@@ -3,9 +3,10 @@
 Each figure is drawn only where its data exists (:func:`plot_all` says which were skipped):
 
 * ``fig3_learning_curves``: learning curves, x = training control steps, y = per-step global
-  reward (CACC: the greedy test episode after each training episode; ATSC: the training episode,
-  algo_spec 4.1), 100-episode trailing moving average per run, mean over seeds with a band (+-1
-  std over seeds, as the reference; a single seed shows its rolling std), one panel per scenario;
+  reward (CACC: the greedy test episode after each training episode; ATSC: the training episode;
+  docs/algorithms.md, "Learning curves"), 100-episode trailing moving average per run, mean over
+  seeds with a band (+-1 std over seeds, as the reference; a single seed shows its rolling std),
+  one panel per scenario;
 * ``fig4_alpha_study``: final evaluation reward against ImagComm's imagination weight alpha (log
   x axis), per scenario;
 * ``fig5_atsc_traffic``: average queue length and average intersection delay over simulated

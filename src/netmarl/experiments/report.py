@@ -34,7 +34,7 @@ from netmarl.experiments.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, Aggregate,
 __all__ = ["write_report", "build_report", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_STEPS"]
 
 # The paper's numbers, transcribed from ../shared/paper/imagcomm-paper.txt section 5.4 (Tables 1
-# and 2) as listed in ../shared/spec/algo_spec.md section 4.3. Table 1: "average reward over
+# and 2); what they measure: docs/algorithms.md, "Evaluation". Table 1: "average reward over
 # trained models" = mean per-step global reward of the frozen model over 50 evaluation episodes.
 PAPER_TABLE1: dict[str, dict[str, float]] = {
     "atsc_grid": {"imagcomm": -240.91, "neurcomm": -302.68, "commnet": -339.16,
@@ -48,7 +48,7 @@ PAPER_TABLE1: dict[str, dict[str, float]] = {
 }
 # Table 2: temporal averages of the frozen-model ATSC evaluation (queue: halting vehicles per
 # controlled lane; speed: mean over vehicles in the network; trip delay: per trip, most likely
-# the tripinfo waiting time, algo_spec 4.3).
+# the tripinfo waiting time: docs/algorithms.md, "Evaluation").
 PAPER_TABLE2: dict[str, dict[str, dict[str, float]]] = {
     "atsc_grid": {
         "avg_queue_length": {"imagcomm": 0.88, "neurcomm": 1.17, "commnet": 1.47, "dial": 1.64,
@@ -345,11 +345,12 @@ the paper). Causes we cannot rule out from the numbers alone, none of them measu
   SUMO's car-following, lane-changing and teleport behaviour change between releases, which
   moves every ATSC number.
 - **Reference quirks**: netmarl keeps or fixes the reference code's quirks as documented in
-  algo_spec.md section 5 (for example the double LSTM step in the rollout value call); each
-  changes the learning dynamics relative to the paper's code.
+  the "Reference quirks" sections of `docs/algorithms.md` and `docs/environments.md` (for example
+  the double LSTM step in the rollout value call); each changes the learning dynamics relative
+  to the paper's code.
 - **Evaluation details**: evaluation seeds 2000–2490 (50 episodes), arg-max actions on CACC,
-  sampled actions on ATSC, as algo_spec.md section 4.2; the paper's trip delay is most likely
-  the tripinfo waiting time (algo_spec 4.3), which is what `trip_delay_s` measures.
+  sampled actions on ATSC, as `docs/algorithms.md` ("Evaluation") describes; the paper's trip
+  delay is most likely the tripinfo waiting time, which is what `trip_delay_s` measures.
 - **Collisions on CACC**: one collision costs -1000 per vehicle per step for the rest of its
   60-step block, so a single collided evaluation episode moves a per-step mean by hundreds;
   compare the collision counts in `runs.csv`.

@@ -7,9 +7,9 @@ each layer is a single ``torch.baddbmm`` with no transposes (DESIGN.md, "The dat
 Heterogeneous agents (Monaco) and absent neighbours use padding. A layer may take an
 ``in_mask [N, in]`` (and ``out_mask [N, out]``) naming each agent's real inputs (outputs): the
 weights are initialised exactly as a per-agent ``nn.Linear`` of the real size would be
-(orthogonal, gain 1, zero bias; algo_spec 1.10), are zero elsewhere, and their gradients are
-masked so the padded weights stay zero: whatever sits in a padded input slot, padding changes no
-result.
+(orthogonal, gain 1, zero bias; docs/algorithms.md, item 1), are zero elsewhere, and their
+gradients are masked so the padded weights stay zero: whatever sits in a padded input slot,
+padding changes no result.
 
 ``allow_recompiles`` serves the optional ``torch.compile`` path of the policy and the learner.
 """
@@ -119,7 +119,8 @@ class StackedLSTMCell(nn.Module):
     """N independent LSTM cells (gate order i, f, g, o as ``nn.LSTMCell``).
 
     ``x [N, R, in]``, ``(h, c) [N, R, H]`` -> ``(h', c') [N, R, H]``. Input and recurrent
-    weights are orthogonal (gain 1) and both biases zero, as the reference (algo_spec 1.10).
+    weights are orthogonal (gain 1) and both biases zero, as the reference
+    (docs/algorithms.md, item 1).
     """
 
     def __init__(self, n_agents: int, input_size: int, hidden_size: int,

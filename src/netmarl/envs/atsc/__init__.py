@@ -1,4 +1,4 @@
-"""ATSC Grid and ATSC Monaco on Eclipse SUMO (issue 4; env_spec sections 1-3).
+"""ATSC Grid and ATSC Monaco on Eclipse SUMO (issue 4; docs/environments.md, "ATSC").
 
 * ``atsc_grid``: an ``n_rows x n_cols`` grid (default 5 x 5, ``nt1..nt25``) written by
   :mod:`.grid` and compiled by the wheel's ``netconvert`` into a cache; 12 links and 5 phases per
@@ -7,9 +7,9 @@
   the reference's phase sets, extended lanes, capacities and directed neighbour lists
   (:mod:`.monaco`); reward ``-sum min(halting, 10)``.
 
-Faithful by default, fixed on request (env_spec 9): ``dedupe_lanes`` (9.1), ``fix_reset_phase``
-(9.10), ``speed_dev`` (SUMO 0.32 vs >= 1.0 default, 10). The reference's reward / metric
-definitions (9.2, 9.3) are kept as they are.
+Faithful by default, fixed on request (docs/environments.md, "ATSC: reference quirks"):
+``dedupe_lanes`` (repeated lanes), ``fix_reset_phase`` (first transition), ``speed_dev`` (SUMO
+0.32 vs >= 1.0 default). The reference's reward / metric definitions are kept as they are.
 
 Simulation: one worker interpreter per copy (:mod:`.workers`; at B = 1 too, since SUMO in
 this process is not reproducible: ``ATSCConfig.in_process``), running libsumo or, with

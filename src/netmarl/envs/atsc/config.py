@@ -1,4 +1,4 @@
-"""Typed configuration of the two ATSC scenarios (env_spec 1.1-1.5, 5.1)."""
+"""Typed configuration of the two ATSC scenarios (docs/environments.md, "ATSC")."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from netmarl.config import StrictModel
 
 __all__ = ["ATSCConfig", "SCENARIO_DEFAULTS"]
 
-#: Values that differ between the two scenarios (env_spec 5.1); applied before user overrides.
+#: Values that differ between the two scenarios (docs/environments.md, "ATSC: configuration");
+#: applied before user overrides.
 SCENARIO_DEFAULTS: dict[str, dict[str, object]] = {
     "grid": {"norm_wave": 5.0, "clip_wave": 2.0},
     "monaco": {"norm_wave": 1.0, "clip_wave": None},
@@ -30,20 +31,24 @@ class ATSCConfig(StrictModel):
         episode_seconds: simulated seconds per episode (3600 = 720 steps); shorten for tests.
         norm_wave / clip_wave: wave = count / norm_wave, clipped to [0, clip_wave] (None: no clip).
         state: ``"wave"`` (every final reference config) or ``"wave_wait"``: the own wave vector
-            followed by the own wait vector (env_spec 1.4), doubling the state size.
+            followed by the own wait vector (docs/environments.md, "ATSC: observations"),
+            doubling the state size.
         norm_wait / clip_wait: wait = seconds / norm_wait, clipped to [0, clip_wait] (None: no
             clip); the reference configs leave them unused.
-        peak_flow1 / peak_flow2: grid demand peaks (veh/h) of env_spec 2.4.
-        flow_rate: Monaco veh/h per active flow (env_spec 3.2).
+        peak_flow1 / peak_flow2: grid demand peaks (veh/h; docs/environments.md,
+            "ATSC Grid: demand").
+        flow_rate: Monaco veh/h per active flow (docs/environments.md, "ATSC Monaco: demand").
         speed_dev: grid vType ``speedDev``; None keeps SUMO's default (0.1 since SUMO 1.0),
-            0.0 reproduces the paper's SUMO 0.32 reading (env_spec 2.4, 10).
+            0.0 reproduces the paper's SUMO 0.32 reading (docs/environments.md,
+            "ATSC: SUMO versions").
         time_to_teleport: SUMO ``--time-to-teleport`` in s (600; the older Monaco branch used 300).
         dedupe_lanes: False (faithful): one state entry per signal link, repeated lanes counted
-            per link in observation, reward and ``avg_queue`` (env_spec 9.1). True: one entry per
-            distinct incoming lane (grid state 6).
+            per link in observation, reward and ``avg_queue``. True: one entry per distinct
+            incoming lane (grid state 6). See docs/environments.md, "ATSC: reference quirks".
         fix_reset_phase: False (faithful): the first step's transition assumes the previous action
-            was 0 (env_spec 9.10). True: it starts from the signal state SUMO actually shows at
-            t = 0 (the static program's first phase), so the first switch gets a correct yellow.
+            was 0. True: it starts from the signal state SUMO actually shows at t = 0 (the static
+            program's first phase), so the first switch gets a correct yellow
+            (docs/environments.md, "ATSC: control step").
         record_metrics: record the paper's per-second traffic rows and per-trip rows (test mode
             only); read them with ``env.pop_records()``.
         backend: ``"libsumo"`` (in-process, fastest) or ``"traci"`` (a SUMO server per copy).
@@ -135,5 +140,6 @@ class ATSCConfig(StrictModel):
 
     @property
     def episode_steps(self) -> int:
-        """Control steps per episode, ``ceil(episode_seconds / delta_time)`` (env_spec 1.3)."""
+        """Control steps per episode, ``ceil(episode_seconds / delta_time)``
+        (docs/environments.md, "ATSC: control step")."""
         return -(-self.episode_seconds // self.delta_time)

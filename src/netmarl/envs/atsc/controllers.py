@@ -18,12 +18,12 @@ class GreedyController:
     ``[N, A_max, S_max]`` link-membership matrix (1 where a state entry has a green ``G``/``g``
     link in phase ``a``); invalid (padded) actions score ``-inf``; ties go to the lowest index.
 
-    Difference from the reference (env_spec 2.7, 3.9, 9.6): its grid ``LargeGridController``
-    sums hard-coded pairs of observation indices meant for the old de-duplicated 6-lane layout
-    (``[N0, E0, E1, S0, W0, W1]``) while the observation has 12 link entries, so it compares the
-    wrong lanes; its Monaco controller reads an attribute that no longer exists and crashes. This
-    one derives the green sets from the phase strings, so it fits the 12-link grid, the
-    de-duplicated layout and every Monaco node alike.
+    Difference from the reference (docs/environments.md, "ATSC: baseline controllers"): its grid
+    ``LargeGridController`` sums hard-coded pairs of observation indices meant for the old
+    de-duplicated 6-lane layout (``[N0, E0, E1, S0, W0, W1]``) while the observation has 12 link
+    entries, so it compares the wrong lanes; its Monaco controller reads an attribute that no
+    longer exists and crashes. This one derives the green sets from the phase strings, so it fits
+    the 12-link grid, the de-duplicated layout and every Monaco node alike.
 
     Args:
         env: an ATSC env (``netmarl.envs.make("atsc_grid" | "atsc_monaco", ...)``).
@@ -52,9 +52,9 @@ class FixedTimeController:
     """Cycle every node through its phases ``0, 1, ..., n_a - 1``, holding each for a fixed time.
 
     With the default 6 control steps (30 s at 5 s per step) per phase this is the "naive cycle"
-    of env_spec section 11: node ``i`` plays ``(step // 6) mod n_a[i]``. The step is read from
-    ``env.step_count`` (per copy), so copies at different points of their episodes stay in phase
-    with their own episode start.
+    of docs/environments.md, "ATSC: sanity numbers": node ``i`` plays ``(step // 6) mod n_a[i]``.
+    The step is read from ``env.step_count`` (per copy), so copies at different points of their
+    episodes stay in phase with their own episode start.
 
     Args:
         env: an ATSC env.

@@ -73,7 +73,8 @@ class ATSCEnv(BatchedEnv):
     Attributes:
         layout: the state layout (link lanes, entries, weights) shared by all copies.
         graph: agents sorted as the scenario orders them; grid N, E, S, W neighbour order
-            (env_spec 2.6); Monaco's directed lists (env_spec 3.3).
+            (docs/environments.md, "ATSC Grid: neighbours and distances"); Monaco's directed
+            lists ("ATSC Monaco: neighbours and distances").
     """
 
     def __init__(self, cfg: ATSCConfig, num_envs: int = 1, mode: str = "train",
@@ -196,9 +197,10 @@ class ATSCEnv(BatchedEnv):
         ``"traffic"``: one row per copy and simulated second with ``copy``, ``episode_seed``,
         ``time_sec``, ``number_total_car``, ``number_departed_car``, ``number_arrived_car``,
         ``avg_wait_sec`` (intersection delay), ``avg_speed_mps``, ``avg_queue``, ``std_queue``
-        (env_spec 1.6). ``"trips"``: one row per finished trip of an *ended* episode, from SUMO's
-        tripinfo: ``copy``, ``episode_seed``, ``id``, ``depart_sec``, ``arrival_sec``,
-        ``duration_sec``, ``wait_step`` (waitingCount), ``wait_sec`` (waitingTime).
+        (docs/environments.md, "ATSC: recorded metrics"). ``"trips"``: one row per finished trip
+        of an *ended* episode, from SUMO's tripinfo: ``copy``, ``episode_seed``, ``id``,
+        ``depart_sec``, ``arrival_sec``, ``duration_sec``, ``wait_step`` (waitingCount),
+        ``wait_sec`` (waitingTime).
         """
         self._check_open()
         out = self._copies.call("pop_records")

@@ -1,4 +1,5 @@
-"""ATSC Grid: network files, compilation with ``netconvert``, caching and demand (env_spec 2).
+"""ATSC Grid: network files, compilation with ``netconvert``, caching and demand
+(docs/environments.md, "ATSC Grid").
 
 The reference grid is 5 x 5 (``nt1..nt25``); here the size is a parameter. Names generalise the
 reference's: node ``ntk`` (1-based) sits at row ``(k-1) // n_cols`` (south to north), column
@@ -15,7 +16,8 @@ rate; the OD sets grow with the grid:
 * F2 (W->E, major) and F4 (E->W, major) use every second row ``0, 2, 4, ...``; F2 is crossed
   (entries north to south, exits south to north); F4 goes straight.
 
-For 5 x 5 these are exactly the twelve ODs of env_spec 2.4.
+For 5 x 5 these are exactly the reference's twelve ODs (docs/environments.md,
+"ATSC Grid: demand").
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ from pathlib import Path
 __all__ = ["GRID_PHASES", "GRID_STATIC_PROGRAM", "GridGeometry", "build_grid_network",
            "grid_routes_xml", "grid_flow_table", "BUILDER_VERSION", "sumo_version"]
 
-#: Action -> green string over the 12 links of every node (env_spec 2.3).
+#: Action -> green string over the 12 links of every node
+#: (docs/environments.md, "ATSC Grid: links and phases").
 GRID_PHASES = ("GGgrrrGGgrrr", "rrrGrGrrrGrG", "rrrGGrrrrGGr", "rrrGGGrrrrrr", "rrrrrrrrrGGG")
 
 #: The start-up program of every node (exp.tll.xml): (state, duration in s).
@@ -42,14 +45,16 @@ GRID_STATIC_PROGRAM = (("GGgrrrGGgrrr", 30), ("yyyrrryyyrrr", 3), ("rrrGrGrrrGrG
 #: Bump when the generated files change, so cached networks are rebuilt.
 BUILDER_VERSION = 1
 
-# (approach, exit, from_lane, to_lane) in the order of env_spec 2.3; directions N, E, S, W.
+# (approach, exit, from_lane, to_lane) in the reference's order; directions N, E, S, W
+# (docs/environments.md, "ATSC Grid: links and phases").
 _CONNECTIONS = (
     ("S", "N", 0, 0), ("N", "S", 0, 0), ("W", "E", 0, 0), ("E", "W", 0, 0),  # through
     ("S", "W", 0, 1), ("N", "E", 0, 1), ("W", "N", 1, 0), ("E", "S", 1, 0),  # left
     ("S", "E", 0, 0), ("N", "W", 0, 0), ("W", "S", 0, 0), ("E", "N", 0, 0),  # right
 )
 
-# Slot multipliers of the four OD groups (env_spec 2.4): first active slot, multipliers.
+# Slot multipliers of the four OD groups (docs/environments.md, "ATSC Grid: demand"): first
+# active slot, multipliers.
 _F12_SLOTS = (0, (0.4, 0.7, 0.9, 1.0, 0.75, 0.5, 0.25))
 _F34_SLOTS = (3, (0.3, 0.8, 0.9, 1.0, 0.8, 0.6, 0.2))
 SLOT_SECONDS = 300
@@ -173,9 +178,9 @@ def _tll_xml(g: GridGeometry) -> str:
 def _detectors_xml(g: GridGeometry, period: float) -> str:
     """E2 detectors from 50 m to 1 m before the stop line on every lane entering a signal.
 
-    Detector ids equal lane ids (env_spec 2.3). Their output goes to SUMO's null device ``NUL``
-    with a period longer than any episode: the environment reads them through the API only
-    (the reference wrote about 280 MB of XML per episode).
+    Detector ids equal lane ids (docs/environments.md, "ATSC Grid: detectors"). Their output
+    goes to SUMO's null device ``NUL`` with a period longer than any episode: the environment
+    reads them through the API only (the reference wrote about 280 MB of XML per episode).
     """
     lines = ['<additional>']
     for r, c in g.cells():
@@ -289,7 +294,8 @@ def _od_groups(g: GridGeometry) -> dict[str, list[tuple[str, str]]]:
 
 def grid_flow_table(g: GridGeometry, peak_flow1: float, peak_flow2: float
                     ) -> list[tuple[str, str, str, int, int, int]]:
-    """All flows ``(id, from, to, begin, end, vehsPerHour)`` in file order (env_spec 2.4).
+    """All flows ``(id, from, to, begin, end, vehsPerHour)`` in file order
+    (docs/environments.md, "ATSC Grid: demand").
 
     ``vehsPerHour`` is truncated to an integer as the reference's ``%d`` does.
     """
@@ -317,7 +323,7 @@ def grid_routes_xml(g: GridGeometry, peak_flow1: float, peak_flow2: float,
     """The route file: vType ``type1`` and the flows of :func:`grid_flow_table`.
 
     ``speed_dev=None`` leaves SUMO's default (0.1 since SUMO 1.0); ``0.0`` is the paper's SUMO 0.32
-    reading (env_spec 2.4, 10).
+    reading (docs/environments.md, "ATSC: SUMO versions").
     """
     dev = "" if speed_dev is None else f' speedDev="{speed_dev:g}"'
     lines = ['<routes>', f'  <vType id="type1" length="5" accel="5" decel="10"{dev}/>']

@@ -1,10 +1,10 @@
 """The per-agent state layout of an ATSC scenario, as index and weight arrays.
 
 A *state entry* is one component of an agent's own observation. Faithful to the reference
-(env_spec 1.2, 9.1) every signal link is an entry, so a lane carrying three movements appears three
-times; with ``dedupe_lanes=True`` each distinct incoming lane is one entry (the older branches'
-layout: grid state 6 instead of 12). Observation, reward and the ``avg_queue`` metric all follow
-the same entries.
+(docs/environments.md, "ATSC: state entries") every signal link is an entry, so a lane carrying
+three movements appears three times; with ``dedupe_lanes=True`` each distinct incoming lane is one
+entry (the older branches' layout: grid state 6 instead of 12). Observation, reward and the
+``avg_queue`` metric all follow the same entries.
 
 SUMO is queried once per *distinct* detector or lane; dense weight matrices expand those counts to
 the repeated layout in one matrix product:
@@ -153,10 +153,11 @@ def _assemble(agent_ids: Sequence[str], phases: Sequence[Sequence[str]],
 
 
 def grid_layout(facts: NetFacts, geometry: GridGeometry, dedupe: bool) -> Layout:
-    """The grid: every node has the 12 links of env_spec 2.3 and the 5 phases of 2.3.
+    """The grid: every node has the 12 links and the 5 phases of docs/environments.md,
+    "ATSC Grid: links and phases".
 
     Wave and reward read the E2 detector whose id is the link's lane id; ``avg_queue`` reads the
-    whole lane (env_spec 1.6, 9.2).
+    whole lane (docs/environments.md, "ATSC: recorded metrics").
     """
     ids = geometry.agent_ids
     missing = [a for a in ids if a not in facts.tl_links]
@@ -172,7 +173,7 @@ def grid_layout(facts: NetFacts, geometry: GridGeometry, dedupe: bool) -> Layout
 
 
 def monaco_layout(facts: NetFacts, dedupe: bool) -> Layout:
-    """Monaco: phase sets, extended lanes and capacities of env_spec 3.5-3.8.
+    """Monaco: phase sets, extended lanes and capacities (docs/environments.md, "ATSC Monaco").
 
     Wave of an entry = vehicles on its lane and extended lanes / capacity (total length / 7.5 m);
     reward = min(halting on the link's own lane, 10); ``avg_queue`` sums lane and extended lanes.

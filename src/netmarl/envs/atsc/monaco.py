@@ -1,4 +1,5 @@
-"""ATSC Monaco: the reference's hand-made tables (env_spec 3.2-3.6) and its demand.
+"""ATSC Monaco: the reference's hand-made tables and its demand (docs/environments.md,
+"ATSC Monaco").
 
 The network is the MoST crop ``most.net.xml`` shipped in ``netmarl/data/monaco`` (GPL-3.0, see
 the PROVENANCE and NOTICE files there). Everything else is code: the 28 agents, their phase sets,
@@ -14,7 +15,8 @@ __all__ = ["PHASE_SETS", "NODE_PHASE_KEY", "NEIGHBORS", "EXTENDED_LANES", "EXTEN
            "QUEUE_MAX", "VEHICLE_SPACING", "default_net_file", "monaco_routes_xml",
            "monaco_flow_table"]
 
-#: Phase strings by key (env_spec 3.5), indexed by action.
+#: Phase strings by key, indexed by action (docs/environments.md, "ATSC Monaco: agents and
+#: phases").
 PHASE_SETS: dict[str, tuple[str, ...]] = {
     "4.0": ("GGgrrrGGgrrr", "rrrGGgrrrGGg", "rrGrrrrrGrrr", "rrrrrGrrrrrG"),
     "4.1": ("GGgrrGGGrrr", "rrGrrrrrrrr", "rrrGgrrrGGg", "rrrrGrrrrrG"),
@@ -38,7 +40,7 @@ PHASE_SETS: dict[str, tuple[str, ...]] = {
             "GGGrrrrrrrGrrrrrrGrrrr", "rrrGGGrrrrrrrrrrrrGGGG", "rrrGGGrrrrrGGGgrrrGGGg"),
 }
 
-#: Phase key of every agent (env_spec 3.3).
+#: Phase key of every agent (docs/environments.md, "ATSC Monaco: agents and phases").
 NODE_PHASE_KEY: dict[str, str] = {
     "10026": "6.0", "8794": "4.0", "8940": "2.1", "8996": "2.2", "9007": "2.3", "9058": "4.0",
     "9153": "2.0", "9309": "4.0", "9413": "2.3", "9429": "5.0", "9431": "2.4", "9433": "2.5",
@@ -48,7 +50,8 @@ NODE_PHASE_KEY: dict[str, str] = {
     "cluster_9563_9597": "4.2", "joinedS_0": "6.1", "joinedS_1": "3.2",
 }
 
-#: Directed neighbour lists in the reference's order (env_spec 3.3); missing = no neighbours.
+#: Directed neighbour lists in the reference's order; missing = no neighbours
+#: (docs/environments.md, "ATSC Monaco: neighbours and distances").
 NEIGHBORS: dict[str, tuple[str, ...]] = {
     "10026": ("9431", "9561", "cluster_9563_9597", "9531"),
     "8794": ("cluster_8985_9609", "9837", "9058", "cluster_9563_9597"),
@@ -76,8 +79,9 @@ NEIGHBORS: dict[str, tuple[str, ...]] = {
     "joinedS_1": ("9531", "9429"),
 }
 
-#: The reference's EXTENDED_LANES entries in source order, duplicate key included (env_spec 3.6,
-#: 9.5): ((node, link lane), extra upstream lanes).
+#: The reference's EXTENDED_LANES entries in source order, duplicate key included
+#: (docs/environments.md, "ATSC Monaco: extended lanes"): ((node, link lane), extra upstream
+#: lanes).
 EXTENDED_LANES_RAW: tuple[tuple[tuple[str, str], tuple[str, ...]], ...] = (
     (("9431", "10099#3_1"), ("10099#1_1", "10099#2_1")),
     (("10026", "-10046#0_1"), ("-10046#1_1",)),
@@ -118,10 +122,12 @@ EXTENDED_LANES: dict[tuple[str, str], tuple[str, ...]] = dict(EXTENDED_LANES_RAW
 
 #: Reward cap per link (vehicles), the reference's QUEUE_MAX.
 QUEUE_MAX = 10.0
-#: Metres per vehicle in a lane's capacity: 5 m length + 2.5 m minGap (env_spec 1.2).
+#: Metres per vehicle in a lane's capacity: 5 m length + 2.5 m minGap
+#: (docs/environments.md, "ATSC Monaco: extended lanes").
 VEHICLE_SPACING = 7.5
 
-# Candidate flows (from, to, via) of env_spec 3.2, lists A1, A2, B1, B2.
+# Candidate flows (from, to, via), lists A1, A2, B1, B2 (docs/environments.md,
+# "ATSC Monaco: demand").
 _FLOWS: dict[str, tuple[tuple[str, str, str], ...]] = {
     "A1": (("-10114#1", "-10079", "10115#2 -10109"),
            ("-10114#1", "-10079", "-10114#0 10108#0 gneE5"),
@@ -151,7 +157,8 @@ def default_net_file() -> Path:
 
 
 def monaco_flow_table(flow_rate: float) -> list[tuple[str, str, str, str, int, int, float]]:
-    """All flows ``(id, from, to, via, begin, end, vehsPerHour)`` in file order (env_spec 3.2)."""
+    """All flows ``(id, from, to, via, begin, end, vehsPerHour)`` in file order
+    (docs/environments.md, "ATSC Monaco: demand")."""
     flows = []
     for slot, (na, nb) in enumerate(zip(_VOLS_A, _VOLS_B)):
         k = 0

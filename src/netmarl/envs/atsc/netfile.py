@@ -1,10 +1,10 @@
 """Read what the environment needs from a SUMO ``.net.xml`` without starting SUMO.
 
 ``getControlledLanes`` of a traffic light lists the incoming lane of every signal link in link
-index order (env_spec 1.2). The same facts are in the net file's ``<connection ... tl=...
-linkIndex=...>`` elements, so the main process can build the layout, padding and masks without a
-simulation (libsumo allows only one per process; B > 1 runs them in workers). The tests check the
-parsed layout against ``getControlledLanes`` of a live SUMO.
+index order (docs/environments.md, "ATSC: state entries"). The same facts are in the net file's
+``<connection ... tl=... linkIndex=...>`` elements, so the main process can build the layout,
+padding and masks without a simulation (libsumo allows only one per process; B > 1 runs them in
+workers). The tests check the parsed layout against ``getControlledLanes`` of a live SUMO.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Signal-phase helpers: the reference's yellow transition rule (env_spec 1.3).
+"""Signal-phase helpers: the reference's yellow transition rule (docs/environments.md,
+"ATSC: control step").
 
 A phase is a SUMO red-yellow-green string with one character per signal link (``G`` priority
 green, ``g`` permissive green, ``r`` red, ``y`` yellow).
@@ -16,7 +17,8 @@ _GREEN = frozenset("Gg")
 def transition_state(prev: str | None, new: str) -> str:
     """The 2 s "yellow" string shown when a node switches from phase ``prev`` to ``new``.
 
-    Rule of env_spec 1.3: with no previous phase, or the same phase, the new green string is used.
+    Rule of docs/environments.md, "ATSC: control step": with no previous phase, or the same
+    phase, the new green string is used.
     Otherwise a link that is green in ``prev`` and red in ``new`` shows ``y``; a link that is red
     in ``prev`` and green in ``new`` stays ``r``; every other link takes ``new``'s character. If no
     link goes from green to red, there is no yellow: the new green string is used unchanged.

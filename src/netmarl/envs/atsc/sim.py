@@ -5,10 +5,10 @@ file into its private temporary folder, and turns SUMO's counts into arrays thro
 matrices of :class:`~netmarl.envs.atsc.layout.Layout`. SUMO starts once; every later episode is a
 ``load`` of the next episode's options into the same simulation (never a restart-and-sleep).
 
-Per control step (env_spec 1.3): the transition strings are set, SUMO runs ``yellow_time``
-seconds, the green strings are set, SUMO runs the rest of ``delta_time``; then the state and
-reward are read from subscriptions of each distinct detector / lane (one batched call per
-domain). Only when recording does SUMO advance second by second.
+Per control step (docs/environments.md, "ATSC: control step"): the transition strings are set,
+SUMO runs ``yellow_time`` seconds, the green strings are set, SUMO runs the rest of
+``delta_time``; then the state and reward are read from subscriptions of each distinct detector /
+lane (one batched call per domain). Only when recording does SUMO advance second by second.
 """
 
 from __future__ import annotations
@@ -144,7 +144,8 @@ class SumoCopy:
         cfg: the scenario config.
         layout: the state layout (agents, phases, weights).
         files: static network / additional files.
-        routes_xml: the episode's route-file text (deterministic demand, env_spec 2.4 / 3.2).
+        routes_xml: the episode's route-file text (deterministic demand; docs/environments.md,
+            "ATSC Grid: demand", "ATSC Monaco: demand").
         copy_index: ``b``, written into recorded rows.
         record: record per-second traffic rows and per-trip rows.
         folder_root: where the copy's temporary folder goes (None: ``cfg.work_dir``).
@@ -214,14 +215,16 @@ class SumoCopy:
         """Start the episode with SUMO ``--seed seed``; returns the t = 0 obs ``[N, S_max]``.
 
         The network is empty at t = 0 (no vehicle is inserted before the first step), so the
-        first observation is all zeros (env_spec 1.3).
+        first observation is all zeros (docs/environments.md, "ATSC: control step").
         """
         self.finish_episode()
         self.handle.open(self._args(seed))
         self._subscribe()
         self.seed, self.time, self.episode_open = int(seed), 0, True
         self.tracked = set()
-        self.prev[:] = 0  # the reference assumes action 0 before the first step (env_spec 9.10)
+        # the reference assumes action 0 before the first step (docs/environments.md,
+        # "ATSC: control step")
+        self.prev[:] = 0
         self.start_states = None
         if self.cfg.fix_reset_phase:  # ...or, on request, the state SUMO really shows at t = 0
             tls = self.handle.api.trafficlight
@@ -287,7 +290,8 @@ class SumoCopy:
         return self._measure()
 
     def _measure(self) -> tuple[np.ndarray, np.ndarray]:
-        """Wave ``[N, S_max]`` float32 and queue reward ``[N]`` float32 (env_spec 1.4-1.5)."""
+        """Wave ``[N, S_max]`` float32 and queue reward ``[N]`` float32 (docs/environments.md,
+        "ATSC: observations", "ATSC: rewards")."""
         lay, cfg, api = self.layout, self.cfg, self.handle.api
         wave_res = getattr(api, lay.wave_domain).getAllSubscriptionResults()
         counts = np.array([wave_res[i][VEH_NUMBER] for i in lay.wave_ids], dtype=np.float64)
@@ -314,7 +318,8 @@ class SumoCopy:
                 self.tracked.add(vid)
 
     def _with_wait(self, wave: np.ndarray, res: dict) -> np.ndarray:
-        """``[N, 2 S_max]``: own wave entries, then own wait entries, per agent (env_spec 1.4).
+        """``[N, 2 S_max]``: own wave entries, then own wait entries, per agent
+        (docs/environments.md, "ATSC: observations").
 
         Wait of an entry: waiting time of the vehicle with the largest lane position on its
         detector (grid) or lane (Monaco); position 0 never wins (the reference's strict ``>``).
@@ -337,7 +342,8 @@ class SumoCopy:
 
     # ------------------------------------------------------------------ recording
     def _record_second(self) -> None:
-        """One traffic row of env_spec 1.6 for the second just simulated."""
+        """One traffic row for the second just simulated (docs/environments.md,
+        "ATSC: recorded metrics")."""
         api = self.handle.api
         sim = api.simulation.getSubscriptionResults()
         departed = sim[DEPARTED_IDS]

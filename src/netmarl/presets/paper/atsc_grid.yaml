@@ -1,9 +1,9 @@
-# ATSC Grid presets: the reference configs config_*_grid.ini (algo_spec 2.8) and, for ImagComm,
-# the NeurComm config plus alpha = 1 (algo_spec 3.2).
+# ATSC Grid presets: the reference configs config_*_grid.ini and, for ImagComm, the NeurComm
+# config plus alpha = 1 (docs/algorithms.md, "Paper presets").
 defaults:
   total_steps: 1000000        # 1M control steps: about 1389 episodes of 720 steps
   num_envs: 1
-  log_test_episodes: false    # ATSC logs the stochastic training episode itself (algo_spec 4.1)
+  log_test_episodes: false    # logs the training episode (docs/algorithms.md, "Learning curves")
   a2c:
     batch_size: 120           # T_B; 6 updates per 720-step episode
     gamma: 0.99

@@ -1,10 +1,10 @@
-# ATSC Monaco presets: the reference configs config_*_net.ini, PyTorch branch (algo_spec 2.8:
-# NeurComm coop_gamma -1 there, 0.9 on the TF master) and, for ImagComm, the NeurComm config
-# plus alpha = 0.1 (paper sec. 5.3 / algo_spec 3.2).
+# ATSC Monaco presets: the reference configs config_*_net.ini, PyTorch branch (NeurComm
+# coop_gamma -1 there, 0.9 on the TF master) and, for ImagComm, the NeurComm config plus
+# alpha = 0.1 (paper sec. 5.3; docs/algorithms.md, "Paper presets").
 defaults:
   total_steps: 1000000        # 1M control steps: about 1389 episodes of 720 steps
   num_envs: 1
-  log_test_episodes: false    # ATSC logs the stochastic training episode itself (algo_spec 4.1)
+  log_test_episodes: false    # logs the training episode (docs/algorithms.md, "Learning curves")
   a2c:
     batch_size: 120           # T_B; 6 updates per 720-step episode
     gamma: 0.99

@@ -1,5 +1,6 @@
-# CACC Catch-up presets: the reference configs config_*_catchup.ini (algo_spec 2.8, env_spec 5)
-# and, for ImagComm, the NeurComm config plus the imagination weight alpha = 1 (algo_spec 3.2).
+# CACC Catch-up presets: the reference configs config_*_catchup.ini and, for ImagComm, the
+# NeurComm config plus the imagination weight alpha = 1 (docs/algorithms.md, "Paper presets";
+# environment constants: docs/environments.md, "CACC: platoon and constants").
 defaults:
   total_steps: 1000000        # 1M control steps per run (paper, sec. 5.2)
   num_envs: 1                 # B = 1: the paper-faithful setting
@@ -11,7 +12,7 @@ defaults:
     rms_alpha: 0.99
     rms_eps: 0.00001
     max_grad_norm: 40.0       # joint L2 clip over all agents
-    value_coef: 0.5           # "critic lr 2.5e-4" = 5e-4 x 0.5 (algo_spec 1.5)
+    value_coef: 0.5           # critic lr 2.5e-4 = 5e-4 x 0.5 (docs/algorithms.md, "Paper presets")
     entropy_coef: 0.05
     hidden: 64
 algos:

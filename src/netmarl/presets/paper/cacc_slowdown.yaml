@@ -1,5 +1,5 @@
-# CACC Slow-down presets: the reference configs config_*_slowdown.ini (algo_spec 2.8) and, for
-# ImagComm, the NeurComm config plus alpha = 1 (algo_spec 3.2).
+# CACC Slow-down presets: the reference configs config_*_slowdown.ini and, for ImagComm, the
+# NeurComm config plus alpha = 1 (docs/algorithms.md, "Paper presets").
 defaults:
   total_steps: 1000000        # 1M control steps per run (paper, sec. 5.2)
   num_envs: 1                 # B = 1: the paper-faithful setting
@@ -11,7 +11,7 @@ defaults:
     rms_alpha: 0.99
     rms_eps: 0.00001
     max_grad_norm: 40.0       # joint L2 clip over all agents
-    value_coef: 0.5           # "critic lr 2.5e-4" = 5e-4 x 0.5 (algo_spec 1.5)
+    value_coef: 0.5           # critic lr 2.5e-4 = 5e-4 x 0.5 (docs/algorithms.md, "Paper presets")
     entropy_coef: 0.05
     hidden: 64
 algos:
