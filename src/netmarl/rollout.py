@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -55,25 +55,31 @@ class PolicyController:
     def __init__(self, policy: NetworkedPolicy, spec: EnvSpec, num_envs: int, greedy: bool,
                  generator: torch.Generator | None = None):
         self.policy, self.greedy, self.generator = policy, greedy, generator
-        self.uniform = uniform_fingerprints(spec, num_envs)  # [B, N, A]
+        self.device = policy.ctx.device
+        self.uniform = uniform_fingerprints(spec, num_envs).to(self.device)  # [B, N, A]
         self.reset()
 
     def reset(self) -> None:
         B = self.uniform.shape[0]
         self.state = self.policy.initial_state(B)
         self.fp = self.uniform.clone()
-        self.first = torch.ones(B, dtype=torch.bool)
+        self.first = torch.ones(B, dtype=torch.bool, device=self.device)
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        out = self.policy.act(torch.from_numpy(obs), self.fp, self.first, self.state,
+    def act(self, obs: Any) -> Any:
+        """Actions ``[B, N]`` for ``obs [B, N, S]`` (numpy in, numpy out; tensors in, tensors
+        out, for a torch-native env)."""
+        tensors = isinstance(obs, torch.Tensor)
+        x = obs if tensors else torch.from_numpy(obs)
+        out = self.policy.act(x.to(self.device), self.fp, self.first, self.state,
                               self.generator, greedy=self.greedy)
         self.state, self.fp = out.state, out.probs
         self.first = torch.zeros_like(self.first)
-        return out.actions.numpy()
+        return out.actions if tensors else out.actions.cpu().numpy()
 
-    def episodes_ended(self, done: np.ndarray) -> None:
+    def episodes_ended(self, done: Any) -> None:
         """Copies in ``done [B]`` start new episodes at the next step."""
-        self.first = torch.from_numpy(done.copy())
+        first = done if isinstance(done, torch.Tensor) else torch.from_numpy(done.copy())
+        self.first = first.to(self.device)
         self.fp = torch.where(self.first[:, None, None], self.uniform, self.fp)
 
 
@@ -103,9 +109,10 @@ def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Se
     frames = [record(env)] if record else []
     while not finished.all():
         obs, _, done, info = env.step(actor.act(obs))
-        rewards.append(np.where(finished, np.nan, info["global_reward"]))
+        done = _host(done)
+        rewards.append(np.where(finished, np.nan, _host(info["global_reward"])))
         length += ~finished * info.get("control_steps", 1)  # a held decision covers several
-        collided |= ~finished & info.get("collided", np.zeros(B, dtype=bool))
+        collided |= ~finished & _host(info.get("collided", np.zeros(B, dtype=bool)))
         if record:
             frames.append(record(env) if not done.any() else _final_frame(record, env, done))
         finished |= done
@@ -115,6 +122,11 @@ def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Se
     return [EpisodeResult(int(seeds[b]), int(length[b]), float(np.nanmean(r[:, b])),
                           float(np.nanstd(r[:, b])), bool(collided[b]),
                           _series(frames, b, int(length[b]))) for b in range(B)]
+
+
+def _host(x: Any) -> np.ndarray:
+    """A numpy array of ``x`` (a torch-native env's tensors are copied to the host)."""
+    return x.cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
 
 
 def _final_frame(record, env: BatchedEnv, done: np.ndarray) -> dict[str, np.ndarray]:

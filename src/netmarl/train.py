@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -43,7 +43,8 @@ TRAIN_FIELDS = ["episode", "env_steps", "updates", "seed", "episode_steps", "tra
 #: config keys a resumed run may change: they do not change what is computed
 #: config keys a resumed run may change: the budget, fault tolerance, and settings that change
 #: neither the training data nor its random streams (test-episode logging, compilation)
-RESUMABLE_KEYS = frozenset({"total_steps", "max_env_restarts", "log_test_episodes", "compile"})
+RESUMABLE_KEYS = frozenset({"total_steps", "max_env_restarts", "log_test_episodes", "compile",
+                            "device"})
 
 
 class TrainConfig(StrictModel):
@@ -80,6 +81,9 @@ class TrainConfig(StrictModel):
     reuse_rollout_graph: bool | None = Field(
         None, description="train on the rollout's own autograd graph instead of recomputing the "
         "batch (same gradients); None: only when num_envs >= 4, where it is faster")
+    device: Literal["cpu", "cuda", "auto"] = Field(
+        "cpu", description="where the networks train (auto: a GPU if torch sees one); a "
+        "torch-native simulator (CACC env.backend=torch) runs there too, SUMO on the CPU")
     compile: bool = Field(
         False, description="compile the rollout step, the update and the optimiser step "
         "(torch.compile; acting without autograd ahead of time with AOTInductor; needs a C++ "
@@ -143,6 +147,7 @@ def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None
 
     build(protocol_class(algo).Options, cfg.protocol, where=f"protocol ({algo})")
     _check_decision_interval(cfg.decision_interval, env_config(scenario, **cfg.env))
+    resolve_device(cfg.device)
     _check_written_paths(cfg.env)
     return cfg
 
@@ -163,10 +168,27 @@ def _check_decision_interval(k: int, env_cfg: Any) -> None:
                           f"{granularity} (collided episodes end on its multiples)")
 
 
-def make_env(config: TrainConfig, num_envs: int, mode: str) -> Any:
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda`` (refused where torch sees no GPU) or ``auto`` (a GPU if there is
+    one) as a :class:`torch.device`.
+
+    Raises:
+        ConfigError: ``cuda`` without a CUDA device (one line).
+    """
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda: torch sees no CUDA device here (torch "
+                          f"{torch.__version__}); use device=cpu or auto")
+    return torch.device(name)
+
+
+def make_env(config: TrainConfig, num_envs: int, mode: str,
+             device: torch.device | None = None) -> Any:
     """The run's batched env: the scenario's copies, with actions held for
-    ``decision_interval`` control steps where it is above 1."""
-    env = make(config.scenario, num_envs=num_envs, mode=mode, **config.env)
+    ``decision_interval`` control steps where it is above 1. ``device`` is where a
+    torch-native simulator keeps its state (CPU simulators ignore it)."""
+    env = make(config.scenario, num_envs=num_envs, mode=mode, device=device, **config.env)
     return HeldActions(env, config.decision_interval) if config.decision_interval > 1 else env
 
 
@@ -199,12 +221,58 @@ def _to_tensors(value: Any) -> Any:
     return value
 
 
+def _on_cpu(value: Any) -> Any:
+    """Every tensor in a nested state (dicts, lists) moved to the CPU."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().cpu()
+    if isinstance(value, dict):
+        return {k: _on_cpu(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_on_cpu(v) for v in value)
+    return value
+
+
 def _to_numpy(value: Any) -> Any:
     if isinstance(value, torch.Tensor):
         return value.numpy()
     if isinstance(value, dict):
         return {k: _to_numpy(v) for k, v in value.items()}
     return value
+
+
+def _host_arrays(info: dict[str, Any], done: Any) -> dict[str, np.ndarray]:
+    """What the episode accounting reads of a step, as numpy (a torch env's tensors are
+    copied to the host here)."""
+    def host(x: Any) -> np.ndarray:
+        return x.cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+
+    out = {"done": host(done), "global_reward": host(info["global_reward"]),
+           "episode_seed": host(info["episode_seed"])}
+    if "collided" in info:
+        out["collided"] = host(info["collided"])
+    return out
+
+
+def _padded_bytes(a: np.ndarray) -> np.ndarray:
+    """``a``'s bytes, zero-padded to a multiple of 8 so that every packed part is aligned."""
+    raw = a.reshape(-1).view(np.uint8)
+    return np.concatenate([raw, np.zeros(-raw.size % 8, dtype=np.uint8)])
+
+
+def _unpack(packed: torch.Tensor, like: list[np.ndarray]) -> list[torch.Tensor]:
+    """Split the bytes of :func:`_padded_bytes` parts (on any device) into tensors shaped
+    and typed as ``like``."""
+    out, start = [], 0
+    for a in like:
+        part = packed[start: start + a.nbytes]
+        out.append(part.view(_TORCH_DTYPES[a.dtype]).view(a.shape))
+        start += a.nbytes + (-a.nbytes % 8)
+    return out
+
+
+#: numpy dtypes an env returns -> torch dtypes (for :func:`_unpack`)
+_TORCH_DTYPES = {np.dtype(np.float32): torch.float32, np.dtype(np.float64): torch.float64,
+                 np.dtype(np.bool_): torch.bool, np.dtype(np.int64): torch.int64}
 
 
 def _stack_tracked(steps: list[Evaluated]) -> Evaluated:
@@ -257,11 +325,12 @@ class Trainer:
             # like the thread count.
             torch.use_deterministic_algorithms(True)
         self.progress = progress
+        self.device = resolve_device(cfg.device)
         B = cfg.num_envs
-        self.env = make_env(cfg, B, "train")
+        self.env = make_env(cfg, B, "train", self.device)
         spec = self.env.spec
         self.policy = build_policy(cfg.algo, spec, self.env.graph, hidden=cfg.a2c.hidden,
-                                   options=cfg.protocol, seed=cfg.seed)
+                                   options=cfg.protocol, seed=cfg.seed).to(self.device)
         self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
                                   cfg.total_steps, seed=cfg.seed,
                                   steps_per_decision=cfg.decision_interval)
@@ -269,7 +338,7 @@ class Trainer:
             self.policy.enable_compile()
             self.learner.enable_compile()
         self.buffer = RolloutBuffer(cfg.a2c.batch_size, B, spec.n_agents, spec.obs_dim,
-                                    spec.n_actions)
+                                    spec.n_actions, device=self.device)
         self.generator = torch.Generator().manual_seed(cfg.seed + 7919)
         self.env_steps = self.updates = self.episodes = self.env_restarts = 0
         self.wall_s = 0.0
@@ -280,10 +349,10 @@ class Trainer:
     def _start_rollout(self, seeds: int | list[int] | None = None) -> None:
         B = self.config.num_envs
         seeds = self.config.first_episode_seed if seeds is None else seeds
-        self.obs = torch.from_numpy(self.env.reset(seed=seeds))
-        self._uniform_fp = uniform_fingerprints(self.env.spec, B)  # [B, N, A]
+        (self.obs,) = self._upload(self.env.reset(seed=seeds))
+        self._uniform_fp = uniform_fingerprints(self.env.spec, B).to(self.device)  # [B, N, A]
         self.fp = self._uniform_fp.clone()
-        self.first = torch.ones(B, dtype=torch.bool)
+        self.first = torch.ones(B, dtype=torch.bool, device=self.device)
         self.state = self.policy.initial_state(B)
         self.ep_return = np.zeros(B)
         self.ep_sq = np.zeros(B)
@@ -303,16 +372,16 @@ class Trainer:
                 out = self.policy.act(self.obs, self.fp, self.first, self.state, self.generator)
             buf.obs[t], buf.fingerprints[t], buf.first[t] = self.obs, self.fp, self.first
             buf.actions[t], buf.values[t], buf.log_probs[t] = out.actions, out.value, out.log_prob
-            obs, reward, done, info = self.env.step(out.actions.numpy())
-            buf.rewards[t] = torch.from_numpy(reward)
-            buf.done[t] = torch.from_numpy(done)
-            buf.next_obs[t] = torch.from_numpy(info["final_obs"])
-            self.obs, self.state = torch.from_numpy(obs), out.state
-            self.first = torch.from_numpy(done)
-            self.fp = out.probs
-            if done.any():
+            actions = out.actions if self.env.tensors else out.actions.cpu().numpy()
+            obs, reward, done, info = self.env.step(actions)
+            self.obs, buf.next_obs[t], buf.rewards[t], self.first = self._upload(
+                obs, info["final_obs"], reward, done)
+            buf.done[t] = self.first
+            self.state, self.fp = out.state, out.probs
+            host = _host_arrays(info, done)
+            if host["done"].any():
                 self.fp = torch.where(self.first[:, None, None], self._uniform_fp, out.probs)
-            ended += self._account(info, done)
+            ended += self._account(host)
         # control steps over all copies (a held decision covers decision_interval of them)
         self.env_steps += buf.T * self.config.num_envs * self.config.decision_interval
         self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
@@ -321,7 +390,24 @@ class Trainer:
         self._tracked = _stack_tracked(tracked) if tracked else None
         return ended
 
-    def _account(self, info: dict[str, Any], done: np.ndarray) -> list[dict[str, Any]]:
+    def _upload(self, *arrays: Any) -> list[torch.Tensor]:
+        """Env arrays as tensors on the training device, in their dtypes.
+
+        On the CPU numpy arrays are wrapped without a copy. For another device, arrays that
+        are not already tensors there travel in one host-to-device copy (packed as bytes).
+        """
+        if self.device.type == "cpu":
+            return [x if isinstance(x, torch.Tensor) else torch.from_numpy(np.asarray(x))
+                    for x in arrays]
+        host = [np.ascontiguousarray(x) for x in arrays if not isinstance(x, torch.Tensor)]
+        packed = iter(_unpack(torch.from_numpy(np.concatenate(
+            [_padded_bytes(a) for a in host])).to(self.device, non_blocking=True),
+            host) if host else [])
+        return [x.to(self.device) if isinstance(x, torch.Tensor) else next(packed)
+                for x in arrays]
+
+    def _account(self, info: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+        done = info["done"]
         g = info["global_reward"]
         self.ep_return += g
         self.ep_sq += g * g
@@ -335,7 +421,8 @@ class Trainer:
                           "train_reward": mean,
                           "train_reward_std": float(np.sqrt(max(self.ep_sq[b] / n - mean ** 2,
                                                                 0.0))),
-                          "collided": bool(info.get("collided", np.zeros_like(done))[b])})
+                          "collided": bool(info["collided"][b]) if "collided" in info
+                          else False})
             self.ep_return[b] = self.ep_sq[b] = self.ep_len[b] = 0
         return ended
 
@@ -428,13 +515,17 @@ class Trainer:
         return hasattr(self.env, "state_dict") or bool(self.first.all())
 
     def state_dict(self) -> dict[str, Any]:
-        h, c = (x.detach() for x in self.state)
+        """The whole training state, every tensor on the CPU (a checkpoint written on one
+        device resumes on another)."""
+        h, c = (x.detach().cpu() for x in self.state)
         state = {
-            "policy": self.policy.state_dict(), "optimizer": self.learner.optimizer.state_dict(),
+            "policy": _on_cpu(self.policy.state_dict()),
+            "optimizer": _on_cpu(self.learner.optimizer.state_dict()),
             "counters": {"env_steps": self.env_steps, "updates": self.updates,
                          "episodes": self.episodes, "wall_s": self.wall_s,
                          "env_restarts": self.env_restarts},
-            "rollout": {"obs": self.obs, "fp": self.fp, "first": self.first, "h": h, "c": c,
+            "rollout": {"obs": self.obs.cpu(), "fp": self.fp.cpu(), "first": self.first.cpu(),
+                        "h": h, "c": c,
                         "ep_return": torch.from_numpy(self.ep_return.copy()),
                         "ep_sq": torch.from_numpy(self.ep_sq.copy()),
                         "ep_len": torch.from_numpy(self.ep_len.copy())},
@@ -454,16 +545,16 @@ class Trainer:
         self.wall_s = float(c["wall_s"])
         self.env_restarts = int(c.get("env_restarts", 0))  # absent in older checkpoints
         r = state["rollout"]
-        self.obs, self.fp, self.first = r["obs"], r["fp"], r["first"]
-        self.state = (r["h"], r["c"])
+        dev = self.device
+        self.obs, self.fp, self.first = r["obs"].to(dev), r["fp"].to(dev), r["first"].to(dev)
+        self.state = (r["h"].to(dev), r["c"].to(dev))
         self.ep_return, self.ep_sq = r["ep_return"].numpy().copy(), r["ep_sq"].numpy().copy()
         self.ep_len = r["ep_len"].numpy().copy()
         self.generator.set_state(state["generator"])
         if "env" in state and hasattr(self.env, "load_state_dict"):
             self.env.load_state_dict(_to_numpy(state["env"]))
         else:  # all copies were at an episode start: replay those resets exactly
-            obs = self.env.reset(seed=state["episode_seeds"].tolist())
-            self.obs = torch.from_numpy(obs)
+            (self.obs,) = self._upload(self.env.reset(seed=state["episode_seeds"].tolist()))
 
     def close(self) -> None:
         self.env.close()

@@ -109,17 +109,19 @@ class Batch:
 class RolloutBuffer:
     """Preallocated storage for ``T`` steps of ``B`` copies (no allocation per step)."""
 
-    def __init__(self, T: int, B: int, N: int, S: int, A: int):
+    def __init__(self, T: int, B: int, N: int, S: int, A: int,
+                 device: torch.device | str = "cpu"):
         self.T = T
-        self.obs = torch.zeros(T, B, N, S)
-        self.fingerprints = torch.zeros(T, B, N, A)
-        self.first = torch.zeros(T, B, dtype=torch.bool)
-        self.actions = torch.zeros(T, B, N, dtype=torch.int64)
-        self.rewards = torch.zeros(T, B, N)
-        self.values = torch.zeros(T, B, N)
-        self.done = torch.zeros(T, B, dtype=torch.bool)
-        self.next_obs = torch.zeros(T, B, N, S)
-        self.log_probs = torch.zeros(T, B, N)
+        f32 = {"dtype": torch.float32, "device": device}
+        self.obs = torch.zeros(T, B, N, S, **f32)
+        self.fingerprints = torch.zeros(T, B, N, A, **f32)
+        self.first = torch.zeros(T, B, dtype=torch.bool, device=device)
+        self.actions = torch.zeros(T, B, N, dtype=torch.int64, device=device)
+        self.rewards = torch.zeros(T, B, N, **f32)
+        self.values = torch.zeros(T, B, N, **f32)
+        self.done = torch.zeros(T, B, dtype=torch.bool, device=device)
+        self.next_obs = torch.zeros(T, B, N, S, **f32)
+        self.log_probs = torch.zeros(T, B, N, **f32)
 
     def batch(self, bootstrap: torch.Tensor, start_state: State) -> Batch:
         return Batch(self.obs, self.fingerprints, self.first, self.actions, self.rewards,
@@ -215,7 +217,8 @@ class A2CLearner:
         self.optimizer = torch.optim.RMSprop(policy.parameters(), lr=config.lr,
                                              alpha=config.rms_alpha, eps=config.rms_eps,
                                              foreach=True)
-        self.weights = spatial_weights(distances, config.coop_gamma)  # [N, N]
+        device = next(policy.parameters()).device
+        self.weights = spatial_weights(distances, config.coop_gamma).to(device)  # [N, N]
         self._recompute_terms = None
         self._optimizer_step = self.optimizer.step
         self._tensor_lr = False  # set by enable_compile

@@ -70,6 +70,19 @@ class ProtocolContext:
         self.has_neighbors = self.nbr_mask.any(dim=1)  # [N]
         self._nbr_weight = self.nbr_mask.to(torch.float32)[:, :, None, None]  # [N, D, 1, 1]
 
+    #: the context's tensors, moved with the policy (:meth:`apply`)
+    TENSORS = ("nbr_index", "nbr_mask", "obs_mask", "action_mask", "has_neighbors",
+               "_nbr_weight")
+
+    @property
+    def device(self) -> torch.device:
+        return self.nbr_index.device
+
+    def apply(self, fn) -> None:
+        """Apply ``fn`` (what ``nn.Module.to`` applies to buffers) to every tensor here."""
+        for name in self.TENSORS:
+            setattr(self, name, fn(getattr(self, name)))
+
     def gather(self, x: torch.Tensor) -> torch.Tensor:
         """Neighbours' rows, concatenated: ``x [N, R, F] -> [N, R, D * F]``.
 
@@ -191,7 +204,7 @@ class CommProtocol(nn.Module):
             aux: per-step auxiliary outputs of :meth:`message`, stacked over time ``[T, ...]``.
             batch: the rollout batch (:class:`netmarl.algos.a2c.Batch`).
         """
-        return torch.zeros(()), {}
+        return torch.zeros((), device=self.ctx.device), {}
 
     @torch.no_grad()
     def after_update(self, policy: nn.Module) -> None:

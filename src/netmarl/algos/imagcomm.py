@@ -191,9 +191,9 @@ class ImagComm(NeurComm):
         targets = self.imagination_targets(batch, aux)  # [N, L, B, F]
         T = targets.shape[1]
         dims = (self.ctx.obs_mask.to(preds.dtype)[:, None, :] if self.decoder is not None
-                else torch.ones(self.ctx.n_agents, 1, preds.shape[-1]))  # [N, 1, F]
-        sq_sum = torch.zeros(self.ctx.n_agents)
-        count = torch.zeros(self.ctx.n_agents)
+                else preds.new_ones(self.ctx.n_agents, 1, preds.shape[-1]))  # [N, 1, F]
+        sq_sum = preds.new_zeros(self.ctx.n_agents)
+        count = preds.new_zeros(self.ctx.n_agents)
         # the abstract target of s_{t+tau+1} is read in the next episode's first step's
         # place when step t + tau ends an episode: one more step must not end it
         lag = 1 if self.abstract_target else 0
@@ -217,7 +217,7 @@ class ImagComm(NeurComm):
     def _valid_rows(done: torch.Tensor, tau: int) -> torch.Tensor:
         """``[T - tau, B]``: 1 where steps ``t .. t+tau-1`` end no episode (target in reach)."""
         T = done.shape[0]
-        ok = torch.ones(T - tau, done.shape[1])
+        ok = torch.ones(T - tau, done.shape[1], device=done.device)
         for lag in range(tau):
             ok = ok * (1.0 - done[lag: T - tau + lag].to(ok.dtype))
         return ok

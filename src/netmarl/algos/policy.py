@@ -102,6 +102,13 @@ class NetworkedPolicy(nn.Module):
         self.register_buffer("_last_action", (sizes - 1)[:, None], persistent=False)  # [N, 1]
         self._compiled_step = self._compiled_act = None
 
+    def _apply(self, fn, *args, **kwargs):
+        """``.to(device)`` and friends move the context's tensors too (masks, neighbour
+        tables), so the whole policy lives on one device."""
+        out = super()._apply(fn, *args, **kwargs)
+        self.ctx.apply(fn)
+        return out
+
     def enable_compile(self) -> None:
         """Run every rollout step through ``torch.compile`` (inductor; needs a C++ compiler).
 
@@ -120,7 +127,8 @@ class NetworkedPolicy(nn.Module):
 
     # ------------------------------------------------------------------ recurrent trunk
     def initial_state(self, num_envs: int) -> State:
-        zeros = torch.zeros(self.ctx.n_agents, num_envs, self.ctx.hidden)
+        zeros = torch.zeros(self.ctx.n_agents, num_envs, self.ctx.hidden,
+                            device=self.ctx.device)
         return zeros, zeros.clone()
 
     def unroll(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
@@ -202,6 +210,8 @@ class NetworkedPolicy(nn.Module):
         # The uniform draw stays outside the (optionally compiled) step: one generator stream.
         u = None if greedy else torch.rand(self.ctx.n_agents, obs.shape[0], 1,
                                            generator=generator)  # [N, B, 1]
+        if u is not None and u.device != obs.device:  # the stream is the CPU's on every device
+            u = u.to(obs.device)
         fn = (self._compiled_step if torch.is_grad_enabled() else self._compiled_act
               ) or self._decide_tensors
         actions, probs, chosen, value, entropy, h, c, aux = fn(obs, fingerprints, first,

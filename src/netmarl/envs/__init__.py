@@ -115,7 +115,7 @@ def env_config(name: str, **overrides: Any) -> Any:
 
 
 def make(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
-         **overrides: Any) -> BatchedEnv:
+         device: Any = None, **overrides: Any) -> BatchedEnv:
     """Build ``num_envs`` copies of scenario ``name``.
 
     Args:
@@ -123,6 +123,8 @@ def make(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = Tr
         num_envs: ``B``, the number of independent copies stepped together.
         mode: ``"train"`` (training-only reward shaping where a scenario has it) or ``"test"``.
         autoreset: restart a copy inside ``step`` when it reports done (see ``envs.base``).
+        device: where a torch-native simulator keeps its state (default: the CPU); numpy
+            and SUMO simulators run on the CPU whatever it says.
         **overrides: scenario config keys (validated; unknown keys are errors).
     """
     entry = scenario_entry(name)
@@ -131,7 +133,7 @@ def make(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = Tr
     if mode not in ("train", "test"):
         raise ValueError(f"mode must be 'train' or 'test', got {mode!r}")
     return _load(entry.factory)(name, num_envs=num_envs, mode=mode, autoreset=autoreset,
-                                **overrides)
+                                device=device, **overrides)
 
 
 def make_parallel_env(name: str, mode: str = "train", **overrides: Any):

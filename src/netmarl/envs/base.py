@@ -169,6 +169,8 @@ class BatchedEnv(ABC):
     num_envs: int
     mode: str  # "train" (shaped rewards where the scenario has them) or "test"
     autoreset: bool
+    #: True: actions in and every array out are torch tensors on the env's device
+    tensors: bool = False
 
     @abstractmethod
     def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:

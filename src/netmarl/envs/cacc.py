@@ -67,6 +67,11 @@ class CACCConfig(StrictModel):
     done_granularity: int = Field(60, ge=1, description="collided episodes end at multiples")
     fix_reference_quirks: bool = Field(False, description="cap slow-down initial speed at v_max")
     default_seed: int = Field(12, ge=0, description="episode seed when reset() gets none")
+    backend: Literal["numpy", "torch"] = Field(
+        "numpy", description="numpy (the reference implementation) or torch (the same "
+        "platoons as tensors on the training device, netmarl.envs.cacc_torch)")
+    dtype: Literal["float64", "float32"] = Field(
+        "float64", description="arithmetic of the torch backend (numpy computes in float64)")
 
     @model_validator(mode="after")
     def _check(self) -> CACCConfig:
@@ -299,7 +304,13 @@ def cacc_config(name: str, **overrides: Any) -> CACCConfig:
 
 
 def make_cacc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
-              **overrides: Any) -> CACCEnv:
-    """Factory behind ``netmarl.envs.make("cacc_catchup" | "cacc_slowdown", ...)``."""
-    return CACCEnv(cacc_config(name, **overrides), num_envs=num_envs, mode=mode,
-                   autoreset=autoreset)
+              device: Any = None, **overrides: Any) -> BatchedEnv:
+    """Factory behind ``netmarl.envs.make("cacc_catchup" | "cacc_slowdown", ...)``: the numpy
+    platoons, or with ``backend=torch`` the torch ones on ``device``."""
+    cfg = cacc_config(name, **overrides)
+    if cfg.backend == "torch":
+        from netmarl.envs.cacc_torch import TorchCACCEnv
+
+        return TorchCACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset,
+                            device=device)
+    return CACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset)

@@ -46,7 +46,7 @@ class HeldActions(BatchedEnv):
         self.spec = dataclasses.replace(env.spec, control_interval=env.spec.control_interval * k,
                                         episode_steps=env.spec.episode_steps // k)
         self.graph, self.num_envs = env.graph, env.num_envs
-        self.mode, self.autoreset = env.mode, env.autoreset
+        self.mode, self.autoreset, self.tensors = env.mode, env.autoreset, env.tensors
 
     def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
         return self.env.reset(seed=seed)

@@ -76,10 +76,24 @@ def _freeze_padding(weight: nn.Parameter, bias: nn.Parameter | None,
     rows = torch.ones(n, fan_in, dtype=torch.bool) if in_mask is None else in_mask.bool()
     cols = torch.ones(n, fan_out, dtype=torch.bool) if out_mask is None else out_mask.bool()
     w_mask = (rows[:, :, None] & cols[:, None, :]).to(weight.dtype)  # [N, in, out]
-    weight.register_hook(lambda g: g * w_mask)
+    weight.register_hook(_masking_hook(w_mask))
     if bias is not None:
         b_mask = (rows.any(dim=1)[:, None] & cols).to(bias.dtype)[:, None, :]  # [N, 1, out]
-        bias.register_hook(lambda g: g * b_mask)
+        bias.register_hook(_masking_hook(b_mask))
+
+
+def _masking_hook(mask: torch.Tensor):
+    """A gradient hook ``g -> g * mask``, with the mask copied once to each device it meets
+    (a module moved to a GPU keeps its hooks)."""
+    copies = {mask.device: mask}
+
+    def hook(grad: torch.Tensor) -> torch.Tensor:
+        on_device = copies.get(grad.device)
+        if on_device is None:
+            on_device = copies[grad.device] = mask.to(grad.device)
+        return grad * on_device
+
+    return hook
 
 
 class StackedLinear(nn.Module):

@@ -38,7 +38,7 @@ __all__ = ["make_atsc", "atsc_config", "ATSCConfig"]
 
 
 def make_atsc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
-              **overrides: Any):
+              device: Any = None, **overrides: Any):
     """Factory behind ``netmarl.envs.make("atsc_grid" | "atsc_monaco", ...)``.
 
     Args:
@@ -46,6 +46,7 @@ def make_atsc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool
         num_envs: ``B``; B > 1 runs one SUMO per worker process.
         mode: ``"train"`` or ``"test"``.
         autoreset: restart a copy inside ``step`` when its episode ends.
+        device: ignored: SUMO runs on the CPU (the trainer moves its arrays).
         **overrides: :class:`ATSCConfig` keys (unknown keys are one-line errors).
 
     Returns:

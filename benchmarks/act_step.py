@@ -2,34 +2,34 @@
 wrapper, with its C++ wrapper, and compiled ahead of time (AOTInductor, ``netmarl.nn.aot``).
 
 ``NetworkedPolicy.enable_compile`` runs acting without autograd through the AOT step; this
-script shows why. For each algorithm it compiles the same B = 1 step each way, checks that they
-return the same tensors, then times them in alternating blocks (so that machine load hits all
-alike) and writes ``benchmarks/results/act_step.json``.
+measurement shows why. For each algorithm it compiles the same B = 1 step each way, checks
+that they return the same tensors, then times them in alternating blocks (so that machine load
+hits all alike) and writes ``benchmarks/results/act_step.json``.
 
-    python benchmarks/bench_act_step.py --algos neurcomm,imagcomm --reps 7
+    python benchmarks/bench.py act-step --algos neurcomm,imagcomm --reps 7
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import statistics
 import time
 from pathlib import Path
 
-import torch
+from common import RESULTS, write_result
 
-from netmarl.nn import allow_recompiles
-from netmarl.nn.aot import AOTStep
-from netmarl.train import Trainer, resolve_config
-
-HERE = Path(__file__).resolve().parent
 WRAPPERS = {"python": {}, "cpp": {"cpp_wrapper": True}}  # torch.compile options
 
 
 def time_steps(algo: str, scenario: str, reps: int, calls: int) -> dict:
     """Microseconds per compiled step call for each variant (median and all repetitions)."""
+    import torch
+
+    from netmarl.nn import allow_recompiles
+    from netmarl.nn.aot import AOTStep
+    from netmarl.train import Trainer, resolve_config
+
     trainer = Trainer(resolve_config(scenario, algo, {"num_envs": 1, "log_test_episodes": False}))
     policy = trainer.policy
     allow_recompiles()
@@ -70,14 +70,9 @@ def time_steps(algo: str, scenario: str, reps: int, calls: int) -> dict:
             "aot_speedup_over_cpp": median["cpp"] / median["aot"], "compile_s": compile_s}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algos", default="neurcomm,imagcomm")
-    parser.add_argument("--scenario", default="cacc_catchup")
-    parser.add_argument("--reps", type=int, default=7)
-    parser.add_argument("--calls", type=int, default=300, help="step calls per timed block")
-    parser.add_argument("--out", default=str(HERE / "results" / "act_step.json"))
-    args = parser.parse_args()
+def run(args: argparse.Namespace) -> None:
+    import torch
+
     torch.set_num_threads(1)
     rows = []
     for algo in args.algos.split(","):
@@ -85,11 +80,19 @@ def main() -> None:
         print(json.dumps({k: row[k] for k in ("algo", "us_per_step", "speedup",
                                              "aot_speedup_over_cpp", "compile_s")}), flush=True)
         rows.append(row)
-    result = {"date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-              "torch": torch.__version__, "reps": args.reps, "calls": args.calls, "rows": rows}
-    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_result(args.out, {"torch": torch.__version__, "reps": args.reps, "calls": args.calls,
+                            "rows": rows}, args.command_line)
 
 
-if __name__ == "__main__":
-    main()
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """``bench.py act-step``."""
+    p = sub.add_parser("act-step", help="the compiled B = 1 acting step three ways (Python and "
+                       "C++ wrapper, ahead of time)", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algos", default="neurcomm,imagcomm", help="comma-separated algorithms")
+    p.add_argument("--scenario", default="cacc_catchup")
+    p.add_argument("--reps", type=int, default=7, help="alternating timed blocks per variant")
+    p.add_argument("--calls", type=int, default=300, help="step calls per timed block")
+    p.add_argument("--out", type=Path, default=RESULTS / "act_step.json",
+                   help="result file (default: %(default)s)")
+    p.set_defaults(run=run)

@@ -1,4 +1,5 @@
-"""Memory over a long training run: RSS sampled while ``netmarl train`` runs, and its slope.
+"""Memory over a long training run: RSS sampled while ``netmarl train`` runs, and its slope
+(``bench.py memory``).
 
 Runs the real command line in a child process (so logging, TensorBoard, checkpoints and, for
 ATSC, the SUMO worker processes are all included) and samples, every ``--interval`` seconds, the
@@ -10,9 +11,9 @@ ATSC runs use short episodes to get enough distinct step counts.
 
 Examples::
 
-    python benchmarks/bench_memory.py --scenario cacc_catchup --algo neurcomm --envs 16 \\
+    python benchmarks/bench.py memory --scenario cacc_catchup --algo neurcomm --envs 16 \\
         --steps 1000000 --max-seconds 300
-    python benchmarks/bench_memory.py --scenario atsc_grid --algo neurcomm --envs 2 \\
+    python benchmarks/bench.py memory --scenario atsc_grid --algo neurcomm --envs 2 \\
         --steps 100000 --max-seconds 300 --set env.episode_seconds=300
 """
 
@@ -142,19 +143,7 @@ def summarise(samples: list[Sample], warmup: float) -> dict[str, float]:
             "slope_mb_per_minute": round(per_minute, 3)}
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenario", default="cacc_catchup")
-    ap.add_argument("--algo", default="neurcomm")
-    ap.add_argument("--envs", type=int, default=16, help="env copies B")
-    ap.add_argument("--steps", type=int, default=1_000_000, help="total env steps")
-    ap.add_argument("--max-seconds", type=float, default=300.0, help="stop the run after this")
-    ap.add_argument("--interval", type=float, default=2.0, help="seconds between samples")
-    ap.add_argument("--warmup", type=float, default=0.1, help="fraction of samples dropped")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="extra `netmarl train --set` overrides")
-    ap.add_argument("--out", help="write the summary and samples as JSON here")
-    args = ap.parse_args()
+def run(args: argparse.Namespace) -> None:
     with tempfile.TemporaryDirectory(prefix="netmarl-bench-memory-") as tmp:
         run_dir = Path(tmp) / "run"
         cmd = [sys.executable, "-m", "netmarl.cli", "train", "--scenario", args.scenario,
@@ -169,8 +158,22 @@ def main() -> None:
     print(json.dumps(summary, indent=2))
     if args.out:
         Path(args.out).write_text(json.dumps(
-            {**summary, "trace": [s.__dict__ for s in samples]}, indent=1) + "\n")
+            {"command": args.command_line, **summary, "trace": [s.__dict__ for s in samples]},
+            indent=1) + "\n")
 
 
-if __name__ == "__main__":
-    main()
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """``bench.py memory``."""
+    ap = sub.add_parser("memory", help="RSS over a long netmarl train run and its slope",
+                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenario", default="cacc_catchup")
+    ap.add_argument("--algo", default="neurcomm")
+    ap.add_argument("--envs", type=int, default=16, help="env copies B")
+    ap.add_argument("--steps", type=int, default=1_000_000, help="total env steps")
+    ap.add_argument("--max-seconds", type=float, default=300.0, help="stop the run after this")
+    ap.add_argument("--interval", type=float, default=2.0, help="seconds between samples")
+    ap.add_argument("--warmup", type=float, default=0.1, help="fraction of samples dropped")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="extra `netmarl train --set` overrides")
+    ap.add_argument("--out", help="write the summary and samples as JSON here")
+    ap.set_defaults(run=run)
