@@ -18,6 +18,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: venv
+	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m pytest -q
 
 test-fast: venv
@@ -30,11 +31,13 @@ train: venv
 	$(BIN)/netmarl evaluate $(DEMO_RUN)
 	@echo "Results: $(DEMO_RUN)/ (config.yaml, train.csv, tb/, checkpoints/, eval/summary.json)"
 
+# a few minutes; writes benchmarks/results/quick/ (its own BENCHMARKS.md), not the full results
 bench-quick: venv
-	$(BIN)/python benchmarks/run.py --quick
+	$(BIN)/python benchmarks/bench.py suite --quick
 
+# about two hours, the machine otherwise idle; rewrites benchmarks/results/ and BENCHMARKS.md
 bench: venv
-	$(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/bench.py suite
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info

@@ -120,7 +120,7 @@ class NetworkedPolicy(nn.Module):
         # Acting without autograd (every rollout step when the update recomputes the batch,
         # and the bootstrap values) is compiled ahead of time (AOTInductor): no guards to check
         # per call, 1.3-1.5x faster per step at B = 1 than torch.compile's C++-wrapped step
-        # (benchmarks/bench_act_step.py), which stays as its fallback. The step with autograd
+        # (benchmarks/bench.py act-step), which stays as its fallback. The step with autograd
         # keeps torch.compile (the AOT library has no backward).
         self._compiled_act = AOTStep(self, self._decide_tensors, fallback=torch.compile(
             self._decide_tensors, dynamic=False, options={"cpp_wrapper": True}))

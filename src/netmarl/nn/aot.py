@@ -5,7 +5,7 @@ on every call and then calls its kernels from a Python or C++ wrapper: at B = 1 
 step is a few dozen tiny kernels, and this per-call machinery costs about as much as the
 arithmetic. AOTInductor (``torch.export`` + ``torch._inductor.aoti_compile_and_package``)
 compiles the same step into a shared library once, with no guards to evaluate
-(``benchmarks/bench_act_step.py`` measures the two side by side).
+(``python benchmarks/bench.py act-step`` measures the two side by side).
 
 The module's parameters and buffers are *inputs* of the exported step, passed on every call,
 not constants of the library: inductor inlines and folds constants (small ones become literals in
