@@ -1,10 +1,10 @@
-# Screening, lever 5: ImagComm's embedding target standardised per batch (cannot collapse).
-root: runs/screen
+# Lever 5, ImagComm's target: the embedding standardised per agent and feature over the batch.
+root: runs/tuned_effects
 scenarios: [cacc_catchup, cacc_slowdown]
+algos: [imagcomm]
 seeds: [0, 1]
-steps: 200000
+steps: 400000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
-workers: 1
-algos: [imagcomm]
+workers: 2
 grid: {protocol.normalize_target: [true]}

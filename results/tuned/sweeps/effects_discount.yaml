@@ -1,9 +1,10 @@
-# Screening, the base: the tuned preset itself (NeurComm and ImagComm, 200k steps, 2 seeds).
-root: runs/screen
+# Lever 3, the discount per 0.1 s control step (0.99 in the preset): 0.95.
+root: runs/tuned_effects
 scenarios: [cacc_catchup, cacc_slowdown]
+algos: [imagcomm]
 seeds: [0, 1]
-steps: 200000
+steps: 400000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
-workers: 1
-algos: [neurcomm, imagcomm]
+workers: 2
+grid: {a2c.gamma: [0.95]}

@@ -1,10 +1,10 @@
-# Screening, lever 5: ImagComm's imagination target (the paper's jointly trained embedding is the base).
-root: runs/screen
+# Lever 5, ImagComm's target: the embedding g without gradient (fixed at its random initialisation).
+root: runs/tuned_effects
 scenarios: [cacc_catchup, cacc_slowdown]
+algos: [imagcomm]
 seeds: [0, 1]
-steps: 200000
+steps: 400000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
-workers: 1
-algos: [imagcomm]
+workers: 2
 grid: {protocol.detach_target: [true]}

@@ -1,10 +1,10 @@
-# Screening, lever 3: advantage normalisation off (the base has it on).
-root: runs/screen
+# Lever 3, advantage normalisation off.
+root: runs/tuned_effects
 scenarios: [cacc_catchup, cacc_slowdown]
+algos: [imagcomm]
 seeds: [0, 1]
-steps: 200000
+steps: 400000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
-workers: 1
-algos: [neurcomm, imagcomm]
+workers: 2
 grid: {a2c.advantage_norm: [false]}
