@@ -34,17 +34,22 @@ class Case:
     B: int
     compiled: bool = False
     threads: int = 1
+    ppo: bool = False  # the PPO-style update of the tuned preset, every control step decided
 
     @property
     def key(self) -> str:
         """``"cacc_catchup/neurcomm/B=16 compiled"``, the table's row label."""
-        return (f"{self.scenario}/{self.algo}/B={self.B}" + (" compiled" if self.compiled else "")
+        return (f"{self.scenario}/{self.algo}/B={self.B}" + (" ppo" if self.ppo else "")
+                + (" compiled" if self.compiled else "")
                 + (f" threads={self.threads}" if self.threads > 1 else ""))
 
     @property
     def extra(self) -> dict[str, Any]:
         """The case's training overrides beyond the batch size."""
         out: dict[str, Any] = {"compile": True} if self.compiled else {}
+        if self.ppo:  # the tuned update (4 epochs, 2 minibatches where B allows) at T_B = 60
+            out |= {"a2c.epochs": 4, "a2c.minibatches": 2 if self.B % 2 == 0 else 1,
+                    "a2c.clip_ratio": 0.2, "a2c.gae_lambda": 0.95, "a2c.advantage_norm": True}
         return out | ({"torch_threads": self.threads} if self.threads > 1 else {})
 
     def iterations(self, updates: int) -> int:
@@ -64,6 +69,12 @@ def training_cases(quick: bool) -> list[Case]:
               for B in ((1,) if quick else (1, 16))]
     cases += [Case("cacc_catchup", algo, B, threads=2) for algo in ("neurcomm", "imagcomm")
               for B in ((64,) if quick else (64, 128, 256))]
+    # the PPO-style update path beside A2C's: B = 1 compiled, B = 8 (the tuned preset's) and
+    # the large batch on two threads
+    cases += [Case("cacc_catchup", algo, B, ppo=True, compiled=compiled, threads=threads)
+              for algo in ("neurcomm", "imagcomm")
+              for B, compiled, threads in (((1, True, 1),) if quick else
+                                           ((1, True, 1), (8, False, 1), (256, False, 2)))]
     return cases
 
 

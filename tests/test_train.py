@@ -228,9 +228,9 @@ def test_update_threads_below_one_is_a_one_line_error():
 def test_every_algorithm_has_its_paper_preset_lines(scenario):
     """A new protocol needs its line in every paper preset (a missing one would silently train
     with another algorithm's reward settings)."""
-    from netmarl.presets import _read
+    from netmarl.presets import listed_algorithms
 
-    assert sorted(_read("paper", scenario, None).algos) == sorted(algorithm_names())
+    assert listed_algorithms("paper", scenario) == set(algorithm_names())
 
 
 def test_a_named_preset_departs_from_the_paper_only_where_it_says():

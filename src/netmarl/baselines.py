@@ -1,7 +1,8 @@
 """Non-learning baselines, evaluated exactly like trained runs (same seeds, same metrics).
 
-* ATSC: ``greedy`` (per node, the phase whose green links carry the most wave) and
-  ``fixed_time`` (each node cycles through its phases), from :mod:`netmarl.envs.atsc.controllers`;
+* ATSC: ``greedy`` (per node, the phase whose green links carry the most wave),
+  ``max_pressure`` (the phase of largest upstream-minus-downstream pressure) and ``fixed_time``
+  (each node cycles through its phases), from :mod:`netmarl.envs.atsc.controllers`;
 * CACC: ``ovm_0`` .. ``ovm_3``, every vehicle holding one constant (alpha, beta) level of the OVM
   controller (docs/environments.md, "CACC: dynamics"). A constant level can score better than a
   learned policy that sometimes collides (a collision costs -1000 per vehicle per step for the
@@ -21,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from netmarl.envs import env_config, scenario_entry
+from netmarl.envs import env_config, scenario_entry, scenario_family
 from netmarl.envs.base import BatchedEnv
 from netmarl.evaluate import DEFAULT_SEEDS, play, write_evaluation
 
 __all__ = ["CONTROLLERS", "ConstantLevel", "make_controller", "evaluate_controller"]
 
-CONTROLLERS = {"greedy": "atsc", "fixed_time": "atsc", "ovm_0": "cacc", "ovm_1": "cacc",
-               "ovm_2": "cacc", "ovm_3": "cacc"}
+CONTROLLERS = {"greedy": "atsc", "max_pressure": "atsc", "fixed_time": "atsc", "ovm_0": "cacc",
+               "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc"}
 
 
 class ConstantLevel:
@@ -49,14 +50,16 @@ def make_controller(name: str, env: BatchedEnv) -> Any:
     family = CONTROLLERS.get(name)
     if family is None:
         raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
-    if not env.spec.name.startswith(family):
+    if scenario_family(env.spec.name) != family:
         raise ValueError(f"controller {name!r} is for {family.upper()} scenarios, not "
                          f"{env.spec.name!r}")
     if family == "cacc":
         return ConstantLevel(env, int(name[-1]))
-    from netmarl.envs.atsc.controllers import FixedTimeController, GreedyController
+    from netmarl.envs.atsc import controllers
 
-    return GreedyController(env) if name == "greedy" else FixedTimeController(env)
+    return {"greedy": controllers.GreedyController,
+            "max_pressure": controllers.MaxPressureController,
+            "fixed_time": controllers.FixedTimeController}[name](env)
 
 
 def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs",

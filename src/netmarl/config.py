@@ -30,9 +30,11 @@ class StrictModel(BaseModel):
 def _format(err: ValidationError, where: str) -> str:
     parts = []
     for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "<root>"
+        key = ".".join(str(p) for p in e["loc"])
         if e["type"] == "extra_forbidden":
             parts.append(f"unknown key {key!r}")
+        elif not key:  # a check across keys: its message says what is wrong
+            parts.append(str(e["msg"]).removeprefix("Value error, "))
         else:
             got = e.get("input")
             parts.append(f"{key}={got!r}: {e['msg']}")

@@ -72,7 +72,27 @@ SCENARIOS: dict[str, ScenarioEntry] = {
         **_ATSC, agents="28 intersections (directed graph)", obs_sizes="2-22",
         action_sizes="2-6", episode="720 x 5 s", simulator="SUMO",
         description="Monaco city centre (MoST crop), heterogeneous junctions"),
+    "atsc_custom": ScenarioEntry(
+        **_ATSC, agents="the network's traffic lights", obs_sizes="links per signal",
+        action_sizes="green phases per signal", episode="episode_seconds / 5 s",
+        simulator="SUMO", description="any SUMO network: env.net_file, env.route_files"),
 }
+
+#: the RESCO benchmark maps (sumo-rl's files, one simulated hour; netmarl[resco])
+_RESCO = {
+    "atsc_cologne1": ("1 intersection", "Cologne, one intersection (RESCO, 7:00-8:00)"),
+    "atsc_cologne3": ("3 intersections", "Cologne, three intersections (RESCO, 7:00-8:00)"),
+    "atsc_cologne8": ("8 intersections", "Cologne, eight intersections (RESCO, 7:00-8:00)"),
+    "atsc_ingolstadt1": ("1 intersection", "Ingolstadt, one intersection (RESCO, 16:00-17:00)"),
+    "atsc_ingolstadt7": ("7 intersections", "Ingolstadt corridor of seven (RESCO, 16:00-17:00)"),
+    "atsc_ingolstadt21": ("21 intersections", "Ingolstadt region of 21 (RESCO, 16:00-17:00)"),
+    "atsc_grid4x4": ("16 intersections", "synthetic 4x4 grid (RESCO)"),
+    "atsc_arterial4x4": ("16 intersections", "synthetic 4x4 arterial network (RESCO)"),
+}
+SCENARIOS.update({name: ScenarioEntry(
+    **_ATSC, agents=agents, obs_sizes="links per signal", action_sizes="green phases per signal",
+    episode="720 x 5 s", simulator="SUMO", description=description)
+    for name, (agents, description) in _RESCO.items()})
 
 
 def scenario_names() -> list[str]:

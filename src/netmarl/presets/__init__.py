@@ -2,8 +2,9 @@
 
 ``paper/<scenario>.yaml`` holds the reference code's settings (the paper's recipe); every other
 preset, ``<name>/<scenario>.yaml``, lists only its departures from ``paper``, each with a
-comment on what it buys. A preset file has two sections::
+comment on what it buys. A preset file has up to three sections::
 
+    base: atsc_grid          # optional: start from this scenario's file of the same preset
     defaults: {...}          # keys of every algorithm's run config
     algos:                   # per-algorithm keys, merged over the defaults
       neurcomm: {...}
@@ -31,7 +32,7 @@ from pydantic import Field
 
 from netmarl.config import ConfigError, StrictModel, build
 
-__all__ = ["PAPER", "preset_names", "load_preset", "deep_merge"]
+__all__ = ["PAPER", "preset_names", "load_preset", "listed_algorithms", "deep_merge"]
 
 #: the reference settings every other preset departs from
 PAPER = "paper"
@@ -40,6 +41,7 @@ PAPER = "paper"
 class PresetFile(StrictModel):
     """The schema of one preset file."""
 
+    base: str | None = Field(None, description="a scenario whose file this one extends")
     defaults: dict[str, Any] = Field(default_factory=dict)
     algos: dict[str, dict[str, Any]] = Field(default_factory=dict)
 
@@ -102,10 +104,33 @@ def load_preset(scenario: str, algo: str, preset: str = PAPER, root: Any = None
         raise ConfigError(f"unknown algorithm {algo!r}; valid: {', '.join(algorithm_names())}")
     merged: dict[str, Any] = {}
     for name in dict.fromkeys([PAPER, preset]):
-        part = _read(name, scenario, root)
-        unknown = sorted(set(part.algos) - set(algorithm_names()))
-        if unknown:
-            raise ConfigError(f"preset {name}/{scenario}.yaml: unknown algorithm "
-                              f"{unknown[0]!r}; valid: {', '.join(algorithm_names())}")
-        merged = deep_merge(deep_merge(merged, part.defaults), part.algos.get(algo, {}))
+        merged = _merge_file(merged, name, scenario, algo, root, set())
     return {"scenario": scenario, "algo": algo, "preset": preset, **merged}
+
+
+def listed_algorithms(preset: str, scenario: str, root: Any = None) -> set[str]:
+    """The algorithms that ``preset``'s file of ``scenario`` or its bases give a line."""
+    part = _read(preset, scenario, root)
+    below = listed_algorithms(preset, part.base, root) if part.base is not None else set()
+    return set(part.algos) | below
+
+
+def _merge_file(merged: dict[str, Any], name: str, scenario: str, algo: str, root: Any,
+                seen: set[str]) -> dict[str, Any]:
+    """``merged`` with preset ``name``'s file of ``scenario`` (after its ``base``) over it."""
+    from netmarl.algos import algorithm_names
+    from netmarl.envs import scenario_names
+
+    if scenario in seen:
+        raise ConfigError(f"preset {name}: the bases of {scenario}.yaml run in a circle")
+    part = _read(name, scenario, root)
+    unknown = sorted(set(part.algos) - set(algorithm_names()))
+    if unknown:
+        raise ConfigError(f"preset {name}/{scenario}.yaml: unknown algorithm "
+                          f"{unknown[0]!r}; valid: {', '.join(algorithm_names())}")
+    if part.base is not None:
+        if part.base not in scenario_names():
+            raise ConfigError(f"preset {name}/{scenario}.yaml: base {part.base!r} is not a "
+                              "scenario")
+        merged = _merge_file(merged, name, part.base, algo, root, seen | {scenario})
+    return deep_merge(deep_merge(merged, part.defaults), part.algos.get(algo, {}))

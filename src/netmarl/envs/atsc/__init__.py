@@ -1,4 +1,4 @@
-"""ATSC Grid and ATSC Monaco on Eclipse SUMO (issue 4; docs/environments.md, "ATSC").
+"""Traffic-signal control on Eclipse SUMO (docs/environments.md, "ATSC").
 
 * ``atsc_grid``: an ``n_rows x n_cols`` grid (default 5 x 5, ``nt1..nt25``) written by
   :mod:`.grid` and compiled by the wheel's ``netconvert`` into a cache; 12 links and 5 phases per
@@ -6,6 +6,9 @@
 * ``atsc_monaco``: the packaged MoST crop (GPL-3.0, see ``netmarl/data/monaco``); 28 signals with
   the reference's phase sets, extended lanes, capacities and directed neighbour lists
   (:mod:`.monaco`); reward ``-sum min(halting, 10)``.
+* ``atsc_custom``: any SUMO network and route files (``env.net_file``, ``env.route_files``),
+  agents, phases and graph read from the network (:mod:`.custom`); the RESCO maps
+  (``atsc_cologne8``, ``atsc_ingolstadt21``, ...) are it on the ``sumo-rl`` package's files.
 
 Faithful by default, fixed on request (docs/environments.md, "ATSC: reference quirks"):
 ``dedupe_lanes`` (repeated lanes), ``fix_reset_phase`` (first transition), ``speed_dev`` (SUMO
@@ -33,6 +36,7 @@ from typing import Any
 
 from netmarl.config import build
 from netmarl.envs.atsc.config import SCENARIO_DEFAULTS, ATSCConfig
+from netmarl.envs.atsc.custom import RESCO_MAPS, resco_files
 
 __all__ = ["make_atsc", "atsc_config", "ATSCConfig"]
 
@@ -55,16 +59,24 @@ def make_atsc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool
     from netmarl.envs.atsc.env import ATSCEnv
 
     return ATSCEnv(atsc_config(name, **overrides), num_envs=num_envs, mode=mode,
-                   autoreset=autoreset)
+                   autoreset=autoreset, name=name)
 
 
 def atsc_config(name: str, **overrides: Any) -> ATSCConfig:
     """The validated :class:`ATSCConfig` of ``name`` (its scenario's defaults, then
-    ``overrides``), without starting SUMO."""
-    scenario = name.removeprefix("atsc_")
-    if scenario not in SCENARIO_DEFAULTS:
-        raise ValueError(f"unknown ATSC scenario {name!r}; valid: atsc_grid, atsc_monaco")
+    ``overrides``), without starting SUMO. A RESCO map (``atsc_cologne8``, ...) is
+    ``atsc_custom`` on sumo-rl's files with RESCO's simulated hour."""
     if "scenario" in overrides:
         raise ValueError("'scenario' is set by the scenario name, not as an override")
+    if name in RESCO_MAPS:
+        net, routes = resco_files(name)
+        defaults = {"net_file": net, "route_files": (routes,),
+                    "begin_time": RESCO_MAPS[name].begin_time, "episode_seconds": 3600}
+        return build(ATSCConfig, {"scenario": "custom", **SCENARIO_DEFAULTS["custom"],
+                                  **defaults, **overrides}, where=name)
+    scenario = name.removeprefix("atsc_")
+    if scenario not in SCENARIO_DEFAULTS:
+        raise ValueError(f"unknown ATSC scenario {name!r}; valid: atsc_grid, atsc_monaco, "
+                         f"atsc_custom, {', '.join(RESCO_MAPS)}")
     return build(ATSCConfig, {"scenario": scenario, **SCENARIO_DEFAULTS[scenario], **overrides},
                  where=name)

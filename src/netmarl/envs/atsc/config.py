@@ -17,6 +17,7 @@ __all__ = ["ATSCConfig", "SCENARIO_DEFAULTS"]
 SCENARIO_DEFAULTS: dict[str, dict[str, object]] = {
     "grid": {"norm_wave": 5.0, "clip_wave": 2.0},
     "monaco": {"norm_wave": 1.0, "clip_wave": None},
+    "custom": {"norm_wave": 1.0, "clip_wave": None},  # waves are already lane occupancies
 }
 
 
@@ -53,7 +54,15 @@ class ATSCConfig(StrictModel):
             only); read them with ``env.pop_records()``.
         backend: ``"libsumo"`` (in-process, fastest) or ``"traci"`` (a SUMO server per copy).
         gui: run ``sumo-gui`` (needs ``backend="traci"``).
-        net_file: Monaco network file; None uses the packaged MoST crop.
+        net_file: Monaco network file (None: the packaged MoST crop), or the network of
+            ``atsc_custom`` (required there).
+        route_files: ``atsc_custom``'s SUMO route files (``.rou.xml``, one or more); every edge
+            they drive on must be in the network.
+        begin_time: simulated second at which an episode starts (RESCO's Cologne maps start at
+            25200, 7:00); the episode lasts ``episode_seconds`` from there.
+        neighbors: ``atsc_custom``'s agent graph as lists of traffic-light ids
+            (``{tl: [tl, ...]}``); None derives it from the roads between the signals
+            (:mod:`netmarl.envs.atsc.custom`).
         cache_dir: where compiled grid networks are cached (None: ``~/.cache/netmarl/atsc``).
         work_dir: parent folder of the per-copy temporary folders (None: the system temp dir).
         detector_period: grid E2 aggregation period in s; longer than an episode so that the
@@ -77,7 +86,7 @@ class ATSCConfig(StrictModel):
         default_seed: episode seed when ``reset()`` gets none (the reference's 12).
     """
 
-    scenario: Literal["grid", "monaco"] = "grid"
+    scenario: Literal["grid", "monaco", "custom"] = "grid"
     n_rows: int = Field(5, ge=1, le=50)
     n_cols: int = Field(5, ge=1, le=50)
     delta_time: int = Field(5, ge=1)
@@ -99,6 +108,9 @@ class ATSCConfig(StrictModel):
     backend: Literal["libsumo", "traci"] = "libsumo"
     gui: bool = False
     net_file: str | None = None
+    route_files: tuple[str, ...] = ()
+    begin_time: int = Field(0, ge=0)
+    neighbors: dict[str, list[str]] | None = None
     cache_dir: str | None = None
     work_dir: str | None = None
     detector_period: float = Field(86400.0, gt=0)
@@ -117,8 +129,15 @@ class ATSCConfig(StrictModel):
             raise ValueError("gui=True needs backend='traci' (libsumo has no GUI)")
         if self.episode_seconds < self.delta_time:
             raise ValueError("episode_seconds must cover at least one control step")
-        if self.scenario == "monaco" and (self.n_rows, self.n_cols) != (5, 5):
+        if self.scenario != "grid" and (self.n_rows, self.n_cols) != (5, 5):
             raise ValueError("n_rows / n_cols apply to atsc_grid only")
+        if self.scenario == "custom" and not self.net_file:
+            raise ValueError("atsc_custom needs env.net_file (a SUMO .net.xml)")
+        if self.scenario == "custom" and not self.route_files:
+            raise ValueError("atsc_custom needs env.route_files (one or more .rou.xml files)")
+        if self.scenario != "custom" and (self.route_files or self.neighbors is not None):
+            raise ValueError("route_files and neighbors apply to atsc_custom and the RESCO "
+                             "maps only")
         if self.sumo_preload is not None and self.in_process:
             raise ValueError("sumo_preload goes into SUMO's worker process; with in_process=True "
                              "start this process under LD_PRELOAD instead")

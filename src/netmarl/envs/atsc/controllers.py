@@ -1,4 +1,4 @@
-"""Non-learning ATSC controllers: ``greedy`` (max wave) and ``fixed_time`` (phase cycling).
+"""Non-learning ATSC controllers: ``greedy`` (max wave), ``max_pressure`` and ``fixed_time``.
 
 Both act on a batched ATSC env's observations ``obs [B, N, S_max]`` and return joint actions
 ``[B, N]`` int64, without a Python loop over agents or copies.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["GreedyController", "FixedTimeController"]
+__all__ = ["GreedyController", "MaxPressureController", "FixedTimeController"]
 
 
 class GreedyController:
@@ -44,6 +44,44 @@ class GreedyController:
             raise ValueError(f"obs must be [B, N={self.green.shape[0]}, "
                              f"S_max={self.green.shape[2]}], got {obs.shape}")
         score = np.einsum("bns,nas->bna", obs, self.green)  # [B, N, A_max]
+        score = np.where(self.valid[None], score, -np.inf)
+        return score.argmax(axis=-1).astype(np.int64)
+
+
+class MaxPressureController:
+    """Max-pressure (Varaiya 2013): per node, the phase whose green links have the largest
+    pressure, the vehicles upstream of them minus the vehicles on the lanes they feed.
+
+    Read from the observations every agent already has: ``score[b, n, a] = sum_s obs[b, n, s]
+    inflow[n, a, s] - sum_{m, s'} obs[b, m, s'] outflow[n, a, m, s']``, where an outgoing
+    lane counts through the state entry of the signal it enters, and counts nothing where it
+    leaves the controlled network (:meth:`~netmarl.envs.atsc.layout.Layout.pressure_weights`).
+    On the Grid the observation is the E2 detectors' count near the stop line; on every other
+    network the whole lane's vehicles over its capacity. Invalid actions score ``-inf``; ties
+    go to the lowest index.
+
+    Args:
+        env: an ATSC env.
+    """
+
+    def __init__(self, env):
+        self.env = env
+        inflow, outflow = env.layout.pressure_weights()
+        S = env.spec.obs_dim  # wave_wait observations: the wait half weighs nothing
+        pad = S - inflow.shape[2]
+        self.inflow = np.pad(inflow, ((0, 0), (0, 0), (0, pad)))  # [N, A_max, S]
+        self.outflow = np.pad(outflow, ((0, 0), (0, 0), (0, 0), (0, pad)))  # [N, A, N, S]
+        self.valid = np.asarray(env.spec.action_mask)  # [N, A_max]
+
+    def reset(self) -> None:
+        """Nothing to reset: the controller is memoryless."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Args: ``obs [B, N, S_max]``. Returns: actions ``[B, N]`` int64."""
+        obs = np.asarray(obs, dtype=np.float64)
+        inflow = np.einsum("bns,nas->bna", obs, self.inflow)  # [B, N, A_max]
+        outflow = np.einsum("bms,nams->bna", obs, self.outflow)  # [B, N, A_max]
+        score = inflow - outflow
         score = np.where(self.valid[None], score, -np.inf)
         return score.argmax(axis=-1).astype(np.int64)
 

@@ -1,4 +1,4 @@
-"""The batched ATSC environment (``atsc_grid``, ``atsc_monaco``) over SUMO copies.
+"""The batched ATSC environment (``atsc_grid``, ``atsc_monaco``, any network) over SUMO copies.
 
 Shapes: ``B = num_envs``; ``N`` agents (25 grid, 28 Monaco); ``S_max`` the padded own-state size
 (12 grid, 22 Monaco; 6 / 11 with ``dedupe_lanes``); ``A_max`` the padded action count (5 / 6).
@@ -16,6 +16,7 @@ import numpy as np
 
 from netmarl.envs.atsc import monaco
 from netmarl.envs.atsc.config import ATSCConfig
+from netmarl.envs.atsc.custom import check_routes, custom_graph, custom_layout
 from netmarl.envs.atsc.grid import GridGeometry, build_grid_network, grid_routes_xml
 from netmarl.envs.atsc.layout import Layout, grid_layout, monaco_layout
 from netmarl.envs.atsc.netfile import read_net
@@ -52,12 +53,20 @@ def scenario_parts(cfg: ATSCConfig) -> tuple[Layout, CopyFiles, str, AgentGraph]
         files = CopyFiles(str(net), str(folder / "exp.add.xml"))
         routes = grid_routes_xml(geo, cfg.peak_flow1, cfg.peak_flow2, cfg.speed_dev)
         graph = AgentGraph.grid(cfg.n_rows, cfg.n_cols)
-    else:
+    elif cfg.scenario == "monaco":
         net = os.path.expanduser(cfg.net_file) if cfg.net_file else monaco.default_net_file()
         layout = monaco_layout(read_net(net), cfg.dedupe_lanes)
         files = CopyFiles(str(net), None)
         routes = monaco.monaco_routes_xml(cfg.flow_rate)
         graph = AgentGraph(layout.agent_ids, monaco.NEIGHBORS)
+    else:  # any network: agents, phases and graph from the net file itself
+        net = os.path.expanduser(cfg.net_file)
+        facts = read_net(net, any_network=True)
+        layout = custom_layout(facts, cfg.dedupe_lanes)
+        check_routes(cfg.route_files, facts)
+        files = CopyFiles(str(net), None, tuple(cfg.route_files))
+        routes = ""
+        graph = custom_graph(facts, layout, cfg.neighbors)
     return layout, files, routes, graph
 
 
@@ -69,6 +78,8 @@ class ATSCEnv(BatchedEnv):
         num_envs: ``B``.
         mode: ``"train"`` or ``"test"`` (recording needs ``"test"``).
         autoreset: see :mod:`netmarl.envs.base`.
+        name: the scenario key in the spec (default ``atsc_<cfg.scenario>``; the RESCO maps
+            are ``custom`` configs under their own names).
 
     Attributes:
         layout: the state layout (link lanes, entries, weights) shared by all copies.
@@ -78,7 +89,7 @@ class ATSCEnv(BatchedEnv):
     """
 
     def __init__(self, cfg: ATSCConfig, num_envs: int = 1, mode: str = "train",
-                 autoreset: bool = True):
+                 autoreset: bool = True, name: str | None = None):
         if cfg.record_metrics and mode != "test":
             raise ValueError("record_metrics=True needs mode='test' (the paper records "
                              "evaluation episodes only)")
@@ -89,7 +100,7 @@ class ATSCEnv(BatchedEnv):
         highs = [cfg.clip_wave] + ([cfg.clip_wait] if factor == 2 else [])
         high = np.inf if any(h is None for h in highs) else float(max(highs))
         self.spec = EnvSpec(
-            name=f"atsc_{cfg.scenario}", agent_ids=lay.agent_ids,
+            name=name or f"atsc_{cfg.scenario}", agent_ids=lay.agent_ids,
             obs_sizes=tuple(factor * n for n in lay.obs_sizes),
             action_sizes=lay.action_sizes, control_interval=float(cfg.delta_time),
             episode_steps=cfg.episode_steps, simulator="sumo", obs_low=0.0, obs_high=high,

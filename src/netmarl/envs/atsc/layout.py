@@ -46,6 +46,7 @@ class Layout:
             entry, ``-1`` on padding; the optional wait state reads its lead vehicle.
         queue_ids: distinct lanes of the ``avg_queue`` metric, ``[K_q]``.
         queue_weight: ``[K_q, E]`` float64 with ``E`` = total number of entries.
+        out_links: per agent, the outgoing lane of each signal link (max-pressure).
     """
 
     agent_ids: tuple[str, ...]
@@ -62,6 +63,7 @@ class Layout:
     entry_source: np.ndarray
     queue_ids: tuple[str, ...]
     queue_weight: np.ndarray
+    out_links: tuple[tuple[str, ...], ...] = ()
 
     @property
     def n_agents(self) -> int:
@@ -87,13 +89,48 @@ class Layout:
         return mask
 
 
+    def pressure_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """Max-pressure on the state entries: ``inflow [N, A_max, S_max]`` counts the green
+        links of phase ``a`` that leave each entry of agent ``n``; ``outflow [N, A_max, N,
+        S_max]`` counts those whose outgoing lane is the entry ``s'`` of agent ``m`` (the lane
+        enters another signal; lanes that leave the controlled network count nothing).
+
+        ``pressure[n, a] = sum_s obs[n, s] inflow[n, a, s] - sum_{m, s'} obs[m, s']
+        outflow[n, a, m, s']``.
+        """
+        N, A, S = self.n_agents, max(self.action_sizes), max(self.obs_sizes)
+        entry_of_lane: dict[str, tuple[int, int]] = {}  # first entry reading each lane
+        entry_of_link = []  # per agent, link index -> entry index
+        for n, entries in enumerate(self.entries):
+            per_link = {}
+            for s, group in enumerate(entries):
+                for k in group:
+                    per_link[k] = s
+                entry_of_lane.setdefault(self.links[n][group[0]], (n, s))
+            entry_of_link.append(per_link)
+        inflow, outflow = np.zeros((N, A, S)), np.zeros((N, A, N, S))
+        for n, phases in enumerate(self.phases):
+            outs = self.out_links[n] if self.out_links else ()
+            for a, phase in enumerate(phases):
+                for k, green in enumerate(green_links(phase)):
+                    if not green or k not in entry_of_link[n]:  # red, or no lane behind it
+                        continue
+                    inflow[n, a, entry_of_link[n][k]] += 1.0
+                    target = entry_of_lane.get(outs[k]) if k < len(outs) else None
+                    if target is not None:
+                        outflow[n, a, target[0], target[1]] += 1.0
+        return inflow, outflow
+
+
 def _entries(links: tuple[str, ...], dedupe: bool) -> tuple[tuple[int, ...], ...]:
-    """State entries of one node: one per link, or one per distinct lane (first-seen order)."""
+    """State entries of one node: one per link, or one per distinct lane (first-seen order);
+    a link index without a lane (``""``, unused in a custom network) has none."""
     if not dedupe:
-        return tuple((k,) for k in range(len(links)))
+        return tuple((k,) for k, lane in enumerate(links) if lane)
     groups: dict[str, list[int]] = {}
     for k, lane in enumerate(links):
-        groups.setdefault(lane, []).append(k)
+        if lane:
+            groups.setdefault(lane, []).append(k)
     return tuple(tuple(g) for g in groups.values())
 
 
@@ -114,7 +151,7 @@ def _assemble(agent_ids: Sequence[str], phases: Sequence[Sequence[str]],
               links: Sequence[tuple[str, ...]], dedupe: bool,
               wave_lanes: Callable[[int, str], tuple[str, ...]],
               wave_scale: Callable[[int, str], float], wave_domain: str, reward_domain: str,
-              reward_cap: float) -> Layout:
+              reward_cap: float, out_links: Sequence[tuple[str, ...]] = ()) -> Layout:
     """Build the weight matrices of a :class:`Layout`.
 
     ``wave_lanes(n, lane)`` lists the lanes summed into an entry of agent ``n`` whose link lane
@@ -149,7 +186,7 @@ def _assemble(agent_ids: Sequence[str], phases: Sequence[Sequence[str]],
         queue[k, e] += 1.0
     return Layout(tuple(agent_ids), tuple(map(tuple, phases)), tuple(map(tuple, links)), entries,
                   wave_domain, w_idx.tuple(), wave, reward_domain, r_idx.tuple(), reward,
-                  reward_cap, source, q_idx.tuple(), queue)
+                  reward_cap, source, q_idx.tuple(), queue, tuple(map(tuple, out_links)))
 
 
 def grid_layout(facts: NetFacts, geometry: GridGeometry, dedupe: bool) -> Layout:
@@ -169,7 +206,8 @@ def grid_layout(facts: NetFacts, geometry: GridGeometry, dedupe: bool) -> Layout
             raise ValueError(f"grid node {a} has {len(lk)} signal links, expected 12")
     return _assemble(ids, [GRID_PHASES] * len(ids), links, dedupe,
                      wave_lanes=lambda n, lane: (lane,), wave_scale=lambda n, lane: 1.0,
-                     wave_domain="lanearea", reward_domain="lanearea", reward_cap=np.inf)
+                     wave_domain="lanearea", reward_domain="lanearea", reward_cap=np.inf,
+                     out_links=[facts.tl_out_links.get(a, ()) for a in ids])
 
 
 def monaco_layout(facts: NetFacts, dedupe: bool) -> Layout:
@@ -203,4 +241,5 @@ def monaco_layout(facts: NetFacts, dedupe: bool) -> Layout:
         return sum(facts.lane_length[x] for x in lanes(n, lane)) / monaco.VEHICLE_SPACING
 
     return _assemble(ids, phases, links, dedupe, wave_lanes=lanes, wave_scale=capacity,
-                     wave_domain="lane", reward_domain="lane", reward_cap=monaco.QUEUE_MAX)
+                     wave_domain="lane", reward_domain="lane", reward_cap=monaco.QUEUE_MAX,
+                     out_links=[facts.tl_out_links.get(a, ()) for a in ids])

@@ -13,6 +13,7 @@ lane (one batched call per domain). Only when recording does SUMO advance second
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import tempfile
@@ -47,6 +48,7 @@ class CopyFiles:
 
     net_file: str
     additional_file: str | None
+    route_files: tuple[str, ...] = ()  # given route files (custom networks) instead of text
 
 
 def sumo_binary(gui: bool = False) -> str:
@@ -180,10 +182,16 @@ class SumoCopy:
 
     # ------------------------------------------------------------------ episodes
     def _args(self, seed: int) -> list[str]:
-        cfg, routes = self.cfg, self.folder / "routes.rou.xml"
-        routes.write_text(self.routes_xml, encoding="utf-8")
-        args = ["-n", self.files.net_file, "-r", str(routes), "--begin", "0",
-                "--end", str(cfg.episode_steps * cfg.delta_time), "--seed", str(int(seed)),
+        cfg = self.cfg
+        if self.files.route_files:
+            routes = ",".join(os.path.expanduser(f) for f in self.files.route_files)
+        else:
+            path = self.folder / "routes.rou.xml"
+            path.write_text(self.routes_xml, encoding="utf-8")
+            routes = str(path)
+        end = cfg.begin_time + cfg.episode_steps * cfg.delta_time
+        args = ["-n", self.files.net_file, "-r", routes, "--begin", str(cfg.begin_time),
+                "--end", str(end), "--seed", str(int(seed)),
                 "--time-to-teleport", str(cfg.time_to_teleport), "--no-step-log", "true",
                 "--no-warnings", "true", "--duration-log.disable", "true"]
         if self.files.additional_file:
@@ -266,7 +274,7 @@ class SumoCopy:
         else:
             self.time += seconds
             start = clock()
-            sim.step(float(self.time))
+            sim.step(float(self.cfg.begin_time + self.time))
             self.stepping_seconds += clock() - start
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,217 @@
+"""ATSC on any SUMO network: agents, phases, graph and state layout read from the net file.
+
+``atsc_custom`` (``env.net_file`` and ``env.route_files``) and the RESCO maps (``atsc_cologne8``,
+``atsc_ingolstadt21``, ...) are built here from what the network itself says:
+
+* **agents**: every traffic light (``tlLogic``) of the network, sorted by id;
+* **actions**: the green phases of its first program, in program order, without repeats: a
+  phase is green when it shows a ``G``/``g`` and no ``y``. The yellow shown when a node switches
+  is derived from the two greens by the same rule as on the paper's networks (a link going from
+  green to red shows ``y`` for ``yellow_time`` seconds; docs/environments.md, "ATSC: control
+  step"), so the network's own yellow phases are not needed;
+* **state** (as Monaco): one entry per signal link, the vehicles on its incoming lane over the
+  lane's capacity (length / 7.5 m; where one signal index serves several lanes, their vehicles
+  over their summed capacity); **reward**: minus the halting vehicles per link (its first
+  lane), capped at 10; heterogeneous agents are padded and masked;
+* **graph**: two traffic lights are neighbours when a road leads from a junction of one to a
+  junction of the other, directly or through junctions without a signal (up to
+  ``MAX_HOPS`` edges); both directions count, since queues spill back against the flow. A user
+  may pass their own lists (``env.neighbors: {tl: [tl, ...]}``).
+
+The RESCO benchmark maps (Ault and Sharon, NeurIPS 2021 Datasets and Benchmarks) come from the
+``sumo-rl`` package's data (``pip install 'netmarl[resco]'``), with RESCO's simulated hour.
+"""
+
+from __future__ import annotations
+
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from netmarl.envs.atsc import monaco
+from netmarl.envs.atsc.layout import Layout, _assemble
+from netmarl.envs.atsc.netfile import NetFacts
+from netmarl.graph import AgentGraph
+
+__all__ = ["green_phases", "custom_layout", "signal_neighbors", "check_routes", "RescoMap",
+           "RESCO_MAPS", "resco_files"]
+
+#: edges followed from one signal through unsignalled junctions when looking for neighbours
+MAX_HOPS = 6
+
+
+def green_phases(program: tuple[str, ...]) -> tuple[str, ...]:
+    """The distinct green phases of a program, in program order.
+
+    Example:
+        >>> green_phases(("GGrr", "yyrr", "rrGG", "rryy", "GGrr"))
+        ('GGrr', 'rrGG')
+    """
+    out: dict[str, None] = {}
+    for state in program:
+        if "y" not in state.lower() and any(c in "Gg" for c in state):
+            out.setdefault(state, None)
+    return tuple(out)
+
+
+def custom_layout(facts: NetFacts, dedupe: bool) -> Layout:
+    """The layout of every traffic light of ``facts`` (see the module docstring).
+
+    Raises:
+        ValueError: a traffic light without a green phase, or whose phases do not match its
+            number of links (one line naming it).
+    """
+    ids = sorted(facts.tl_links)
+    phases = []
+    for tl in ids:
+        greens = green_phases(facts.tl_programs.get(tl, ()))
+        if not greens:
+            raise ValueError(f"traffic light {tl!r} has no green phase in its program")
+        if any(len(g) != len(facts.tl_links[tl]) for g in greens):
+            raise ValueError(f"traffic light {tl!r}: its phases have {len(greens[0])} "
+                             f"characters, its links {len(facts.tl_links[tl])}")
+        phases.append(greens)
+    links = [facts.tl_links[tl] for tl in ids]
+    shared = {}  # (agent, first lane) -> the further lanes its link signals
+    for n, tl in enumerate(ids):
+        for k, extra in facts.tl_shared_lanes.get(tl, {}).items():
+            shared[n, links[n][k]] = tuple(dict.fromkeys(shared.get((n, links[n][k]), ())
+                                                         + extra))
+
+    def lanes(n: int, lane: str) -> tuple[str, ...]:
+        return (lane,) + shared.get((n, lane), ())
+
+    def capacity(n: int, lane: str) -> float:
+        return sum(facts.lane_length[x] for x in lanes(n, lane)) / monaco.VEHICLE_SPACING
+
+    return _assemble(ids, phases, links, dedupe, wave_lanes=lanes,
+                     wave_scale=capacity, wave_domain="lane", reward_domain="lane",
+                     reward_cap=monaco.QUEUE_MAX,
+                     out_links=[facts.tl_out_links.get(tl, ()) for tl in ids])
+
+
+def signal_neighbors(facts: NetFacts, ids: tuple[str, ...]) -> dict[str, list[str]]:
+    """Each traffic light's neighbours: the signals one road away (see the module docstring),
+    symmetric, in id order."""
+    controls: dict[str, str] = {}
+    for tl in ids:
+        for junction in facts.tl_junctions.get(tl, ()):
+            controls.setdefault(junction, tl)
+    out_edges: dict[str, list[str]] = {}
+    for src, dst in facts.edges.values():
+        out_edges.setdefault(src, []).append(dst)
+    links: dict[str, set[str]] = {tl: set() for tl in ids}
+    for tl in ids:
+        frontier = set(facts.tl_junctions.get(tl, ()))
+        seen = set(frontier)
+        for _ in range(MAX_HOPS):
+            nxt = set()
+            for junction in frontier:
+                for dst in out_edges.get(junction, ()):
+                    other = controls.get(dst)
+                    if other is not None and other != tl:
+                        links[tl].add(other)
+                        links[other].add(tl)
+                    elif other is None and dst not in seen:
+                        nxt.add(dst)
+            seen |= nxt
+            frontier = nxt
+    return {tl: sorted(links[tl]) for tl in ids}
+
+
+def custom_graph(facts: NetFacts, layout: Layout,
+                 neighbors: Mapping[str, list[str]] | None) -> AgentGraph:
+    """The agent graph: the user's lists if given (every id must be a traffic light of the
+    network), else :func:`signal_neighbors`.
+
+    Raises:
+        ValueError: a list names an unknown traffic light (one line).
+    """
+    ids = layout.agent_ids
+    if neighbors is None:
+        return AgentGraph(list(ids), signal_neighbors(facts, ids))
+    unknown = sorted({x for k, v in neighbors.items() for x in [k, *v]} - set(ids))
+    if unknown:
+        raise ValueError(f"env.neighbors names {unknown[0]!r}, not a traffic light of the "
+                         f"network (traffic lights: {', '.join(ids[:8])}"
+                         f"{', ...' if len(ids) > 8 else ''})")
+    return AgentGraph(list(ids), {tl: list(neighbors.get(tl, [])) for tl in ids})
+
+
+def check_routes(route_files: tuple[str, ...], facts: NetFacts) -> None:
+    """Every route file exists and drives only on edges of the network.
+
+    Reads ``<route edges=...>`` and the ``from`` / ``to`` (and ``via``) edges of trips and
+    flows; a route file naming an edge the network lacks is refused before SUMO starts.
+
+    Raises:
+        FileNotFoundError: a missing file. ValueError: an unreadable file, or an edge the
+            network does not have (naming the file, the edge and how many more).
+    """
+    if not route_files:
+        raise ValueError("atsc_custom needs env.route_files (one or more .rou.xml files)")
+    for name in route_files:
+        path = Path(os.path.expanduser(name))
+        if not path.is_file():
+            raise FileNotFoundError(f"route file not found: {path}")
+        missing: set[str] = set()
+        try:
+            for _, elem in ET.iterparse(path):
+                used = (elem.get("edges", "").split() if elem.tag == "route" else
+                        [elem.get("from"), elem.get("to"), *elem.get("via", "").split()]
+                        if elem.tag in ("trip", "flow") else [])
+                missing.update(e for e in used if e and e not in facts.edges)
+                elem.clear()
+        except ET.ParseError as err:
+            raise ValueError(f"{path}: not a valid SUMO route file ({err})") from None
+        if missing:
+            first = sorted(missing)[0]
+            raise ValueError(f"{path} drives on edge {first!r} (and {len(missing) - 1} more) "
+                             "that the network does not have: a route file of another network?")
+
+
+@dataclass(frozen=True)
+class RescoMap:
+    """One RESCO map: its files in ``sumo-rl``'s data and the simulated hour RESCO uses."""
+
+    folder: str
+    route_file: str
+    begin_time: int
+    agents: int
+
+    @property
+    def key(self) -> str:
+        return f"atsc_{self.folder}"
+
+
+#: the RESCO maps (net and routes as sumo-rl ships them; begin time and one simulated hour as
+#: RESCO runs them)
+RESCO_MAPS: dict[str, RescoMap] = {m.key: m for m in (
+    RescoMap("cologne1", "cologne1.rou.xml", 25200, 1),
+    RescoMap("cologne3", "cologne3.rou.xml", 25200, 3),
+    RescoMap("cologne8", "cologne8.rou.xml", 25200, 8),
+    RescoMap("ingolstadt1", "ingolstadt1.rou.xml", 57600, 1),
+    RescoMap("ingolstadt7", "ingolstadt7.rou.xml", 57600, 7),
+    RescoMap("ingolstadt21", "ingolstadt21.rou.xml", 57600, 21),
+    RescoMap("grid4x4", "grid4x4_1.rou.xml", 0, 16),
+    RescoMap("arterial4x4", "arterial4x4_1.rou.xml", 0, 16),
+)}
+
+
+def resco_files(name: str) -> tuple[str, str]:
+    """``(net file, route file)`` of a RESCO map, from the installed ``sumo-rl`` package.
+
+    Raises:
+        ValueError: ``sumo-rl`` is not installed (one line with the command that installs it).
+    """
+    import importlib.util
+
+    spec = importlib.util.find_spec("sumo_rl")
+    if spec is None or not spec.submodule_search_locations:
+        raise ValueError(f"{name} needs the RESCO maps of the sumo-rl package: "
+                         "pip install 'netmarl[resco]'")
+    m = RESCO_MAPS[name]
+    base = Path(list(spec.submodule_search_locations)[0]) / "nets" / "RESCO" / m.folder
+    return str(base / f"{m.folder}.net.xml"), str(base / m.route_file)

@@ -1,0 +1,2 @@
+# RESCO arterial4x4: a custom network (atsc_custom) with the settings of every other network.
+base: atsc_custom

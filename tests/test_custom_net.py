@@ -1,0 +1,177 @@
+"""Any SUMO network (``atsc_custom``), the RESCO maps and the max-pressure controller.
+
+A tiny network is built in the test with netconvert: a 4-way signal ``A`` and a 3-way (T)
+signal ``B`` one road apart, plus an unsignalled junction ``C`` on a road from ``B``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from netmarl.baselines import make_controller
+from netmarl.config import ConfigError
+from netmarl.envs import make
+from netmarl.envs.atsc.custom import green_phases, signal_neighbors
+from netmarl.envs.atsc.grid import _netconvert_binary
+from netmarl.envs.atsc.netfile import read_net
+from netmarl.envs.atsc.signals import transition_state
+
+NODES = """<nodes>
+  <node id="A" x="0" y="0" type="traffic_light"/>
+  <node id="B" x="200" y="0" type="traffic_light"/>
+  <node id="C" x="400" y="0" type="priority"/>
+  <node id="W" x="-200" y="0" type="priority"/>
+  <node id="N" x="0" y="200" type="priority"/>
+  <node id="S" x="0" y="-200" type="priority"/>
+  <node id="BN" x="200" y="200" type="priority"/>
+  <node id="E" x="600" y="0" type="priority"/>
+</nodes>
+"""
+ROADS = [("W", "A"), ("N", "A"), ("S", "A"), ("A", "B"), ("BN", "B"), ("B", "C"), ("C", "E")]
+EDGES = "<edges>\n" + "".join(
+    f'  <edge id="{a}{b}" from="{a}" to="{b}" numLanes="1" speed="13.9"/>\n'
+    f'  <edge id="{b}{a}" from="{b}" to="{a}" numLanes="1" speed="13.9"/>\n'
+    for a, b in ROADS) + "</edges>\n"
+ROUTES = """<routes>
+  <vType id="car" length="5" minGap="2.5"/>
+  <flow id="we" type="car" begin="0" end="600" vehsPerHour="600" from="WA" to="CE"/>
+  <flow id="nw" type="car" begin="0" end="600" vehsPerHour="300" from="NA" to="AW"/>
+  <flow id="sb" type="car" begin="0" end="600" vehsPerHour="300" from="SA" to="BBN"/>
+</routes>
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> tuple[str, str]:
+    folder = tmp_path_factory.mktemp("tiny-net")
+    (folder / "t.nod.xml").write_text(NODES)
+    (folder / "t.edg.xml").write_text(EDGES)
+    subprocess.run([_netconvert_binary(), "--node-files", "t.nod.xml", "--edge-files",
+                    "t.edg.xml", "--output-file", "t.net.xml", "--no-warnings", "true"],
+                   cwd=folder, check=True, capture_output=True, timeout=120)
+    (folder / "t.rou.xml").write_text(ROUTES)
+    return str(folder / "t.net.xml"), str(folder / "t.rou.xml")
+
+
+def _make(tiny, **kw):
+    net, routes = tiny
+    return make("atsc_custom", net_file=net, route_files=[routes], episode_seconds=300,
+                **kw)
+
+
+def test_agents_phases_graph_and_padding(tiny):
+    facts = read_net(tiny[0], any_network=True)
+    assert sorted(facts.tl_links) == ["A", "B"]
+    env = _make(tiny)
+    try:
+        spec = env.spec
+        assert spec.agent_ids == ("A", "B")
+        for n, tl in enumerate(spec.agent_ids):
+            greens = green_phases(facts.tl_programs[tl])
+            assert spec.extras["phases"][n] == greens and spec.action_sizes[n] == len(greens)
+            assert all("y" not in g for g in greens)
+        assert spec.obs_sizes[0] > spec.obs_sizes[1]  # 4-way A has more links than the T
+        assert spec.obs_mask[1, spec.obs_sizes[1]:].sum() == 0  # B padded and masked
+        # A and B share a road; C has no signal and is not an agent
+        assert signal_neighbors(facts, ("A", "B")) == {"A": ["B"], "B": ["A"]}
+        assert env.graph.distances[0, 1] == 1
+        obs = env.reset(seed=3)
+        total = 0.0
+        for _ in range(60):
+            obs, reward, done, info = env.step(np.zeros((1, 2), dtype=np.int64))
+            total += info["global_reward"].sum()
+        assert done.all() and total < 0  # 300 s = 60 steps; queues form on the red approaches
+        assert obs.shape == (1, 2, spec.obs_dim) and np.isfinite(obs).all()
+    finally:
+        env.close()
+
+
+def test_yellow_transitions_come_from_the_greens(tiny):
+    facts = read_net(tiny[0], any_network=True)
+    a, b = green_phases(facts.tl_programs["A"])[:2]
+    yellow = transition_state(a, b)
+    assert "y" in yellow and len(yellow) == len(a)
+
+
+def test_user_neighbors_replace_the_derived_graph(tiny):
+    env = _make(tiny, neighbors={"A": [], "B": []})
+    try:
+        assert (env.graph.distances[0, 1], env.graph.distances[1, 0]) == (-1, -1)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="'Q', not a traffic light"):
+        _make(tiny, neighbors={"A": ["Q"]})
+
+
+def test_max_pressure_serves_the_loaded_approach(tiny):
+    env = _make(tiny)
+    try:
+        mp = make_controller("max_pressure", env)
+        inflow, outflow = env.layout.pressure_weights()
+        obs = np.zeros((1, 2, env.spec.obs_dim))
+        a = 0
+        lane_entries = [s for s in range(env.spec.obs_sizes[a])
+                        if inflow[a, 1, s] > 0 and inflow[a, 0, s] == 0]
+        obs[0, a, lane_entries] = 1.0  # vehicles only where phase 1 gives green
+        assert mp.act(obs)[0, a] == 1
+        assert outflow[0].sum() > 0  # A's links into B count B's entries downstream
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("override, message", [
+    ({"net_file": "/no/such.net.xml"}, "SUMO network file not found"),
+    ({"route_files": ["/no/such.rou.xml"]}, "route file not found"),
+])
+def test_missing_files_are_one_line(tiny, override, message):
+    net, routes = tiny
+    kw = {"net_file": net, "route_files": [routes], **override}
+    with pytest.raises((FileNotFoundError, ValueError), match=message):
+        make("atsc_custom", **kw)
+
+
+def test_a_route_file_of_another_network_is_refused(tiny, tmp_path):
+    other = tmp_path / "other.rou.xml"
+    other.write_text('<routes><flow id="x" begin="0" end="9" number="2" from="XY" to="YZ"/>'
+                     '</routes>')
+    with pytest.raises(ValueError, match="drives on edge 'XY'.*another network"):
+        make("atsc_custom", net_file=tiny[0], route_files=[str(other)])
+
+
+def test_a_network_without_traffic_lights_is_refused(tmp_path):
+    (tmp_path / "n.nod.xml").write_text(NODES.replace("traffic_light", "priority"))
+    (tmp_path / "n.edg.xml").write_text(EDGES)
+    subprocess.run([_netconvert_binary(), "--node-files", "n.nod.xml", "--edge-files",
+                    "n.edg.xml", "--output-file", "n.net.xml", "--no-warnings", "true"],
+                   cwd=tmp_path, check=True, capture_output=True, timeout=120)
+    (tmp_path / "n.rou.xml").write_text(ROUTES)
+    with pytest.raises(ValueError, match="not a SUMO network with traffic lights"):
+        make("atsc_custom", net_file=str(tmp_path / "n.net.xml"),
+             route_files=[str(tmp_path / "n.rou.xml")])
+
+
+def test_custom_needs_its_files():
+    with pytest.raises(ConfigError, match="atsc_custom needs env.net_file"):
+        make("atsc_custom")
+
+
+@pytest.mark.skipif(importlib.util.find_spec("sumo_rl") is None,
+                    reason="the RESCO maps come with sumo-rl: pip install 'netmarl[resco]'")
+def test_a_resco_map_loads_and_runs():
+    env = make("atsc_cologne8", episode_seconds=60)
+    try:
+        assert env.spec.n_agents == 8 and env.config.begin_time == 25200
+        assert Path(env.config.net_file).name == "cologne8.net.xml"
+        assert (env.graph.distances >= 0).all()  # one connected network
+        obs = env.reset(seed=1)
+        greedy = make_controller("greedy", env)
+        for _ in range(12):  # 60 s of 5 s steps
+            obs, reward, done, info = env.step(greedy.act(obs))
+        assert done.all() and np.isfinite(reward).all()
+    finally:
+        env.close()
