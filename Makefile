@@ -24,12 +24,18 @@ test: venv
 test-fast: venv
 	$(BIN)/python -m pytest -q -m "not slow"
 
-DEMO_RUN := runs/demo/cacc_catchup/imagcomm/seed0
+DEMO_ROOT := runs/demo
+DEMO_RUN := $(DEMO_ROOT)/cacc_catchup/imagcomm/seed0
 
+# ImagComm on CACC Catch-up with the tuned preset (a few minutes on 2 cores), then the same 50
+# held-out episodes for the trained policy, the best constant controller (ovm_3) and the
+# keep-the-speed controller (ovm_0)
 train: venv
-	$(BIN)/netmarl train --scenario cacc_catchup --algo imagcomm --envs 8 --steps 80000 --run-dir $(DEMO_RUN)
+	$(BIN)/netmarl train --scenario cacc_catchup --algo imagcomm --preset tuned --steps 300000 --run-dir $(DEMO_RUN)
+	$(BIN)/netmarl evaluate --controller ovm_0 --scenario cacc_catchup --root $(DEMO_ROOT)
+	$(BIN)/netmarl evaluate --controller ovm_3 --scenario cacc_catchup --root $(DEMO_ROOT)
 	$(BIN)/netmarl evaluate $(DEMO_RUN)
-	@echo "Results: $(DEMO_RUN)/ (config.yaml, train.csv, tb/, checkpoints/, eval/summary.json)"
+	@echo "Results: $(DEMO_RUN)/ (config.yaml, train.csv, tb/, checkpoints/, eval/summary.json); higher (less negative) is better"
 
 # a few minutes; writes benchmarks/results/quick/ (its own BENCHMARKS.md), not the full results
 bench-quick: venv

@@ -26,10 +26,23 @@ from netmarl.envs import env_config, scenario_entry, scenario_family
 from netmarl.envs.base import BatchedEnv
 from netmarl.evaluate import DEFAULT_SEEDS, play, write_evaluation
 
-__all__ = ["CONTROLLERS", "ConstantLevel", "make_controller", "evaluate_controller"]
+__all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "make_controller",
+           "evaluate_controller"]
 
 CONTROLLERS = {"greedy": "atsc", "max_pressure": "atsc", "fixed_time": "atsc", "ovm_0": "cacc",
                "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc"}
+
+
+#: what each controller does, in a few words (printed beside its score)
+CONTROLLER_NOTES = {
+    "greedy": "per node the phase with the most waiting traffic on its green links",
+    "max_pressure": "per node the phase of largest upstream-minus-downstream pressure",
+    "fixed_time": "every node cycles through its phases, 30 s each",
+    "ovm_0": "alpha = beta = 0: every vehicle keeps its speed",
+    "ovm_1": "alpha = 0.5, beta = 0: every vehicle follows the optimal-velocity target only",
+    "ovm_2": "alpha = 0, beta = 0.5: every vehicle matches its predecessor's speed only",
+    "ovm_3": "alpha = beta = 0.5: the constant OVM level that scores best",
+}
 
 
 class ConstantLevel:

@@ -116,6 +116,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         extra += f" (sampled actions: {summary['sampled_mean_reward']:.2f})"
     where = (f" of {summary['checkpoint']} (step {summary['trained_steps']:,})"
              if "checkpoint" in summary else "")
+    if args.controller:
+        from netmarl.baselines import CONTROLLER_NOTES
+
+        where = f" ({CONTROLLER_NOTES[args.controller]})"
     print(f"{summary['scenario']} {summary['algo']}{where}: mean reward per step "
           f"{summary['mean_reward']:.2f} +- {summary['std_reward']:.2f} over "
           f"{summary['episodes']} episodes{extra} -> {Path(args.run_dir) / 'eval'}")
