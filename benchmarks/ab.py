@@ -117,7 +117,8 @@ def timed_episode(trainer: Any, timer: CallTimer, iters: int,
 def measure_side(scenario: str, algo: str, overrides: dict[str, Any], warmup_episodes: int,
                  episodes: int, floor: bool) -> dict[str, Any]:
     """One variant's training in this process (:func:`run_pairs` calls it in a fresh one)."""
-    from netmarl.train import Trainer, resolve_config
+    from netmarl.runconfig import resolve_config
+    from netmarl.train import Trainer
 
     check_preloaded()
     cfg = resolve_config(scenario, algo, {"log_test_episodes": False, **overrides})

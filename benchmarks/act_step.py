@@ -28,7 +28,8 @@ def time_steps(algo: str, scenario: str, reps: int, calls: int) -> dict:
 
     from netmarl.nn import allow_recompiles
     from netmarl.nn.aot import AOTStep
-    from netmarl.train import Trainer, resolve_config
+    from netmarl.runconfig import resolve_config
+    from netmarl.train import Trainer
 
     trainer = Trainer(resolve_config(scenario, algo, {"num_envs": 1, "log_test_episodes": False}))
     policy = trainer.policy

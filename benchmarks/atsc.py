@@ -117,7 +117,7 @@ def training_config(scenario: str, seconds: int, num_envs: int, backend: str, co
                     from_run: str | None, in_process: bool | None,
                     sumo_preload: str | None) -> tuple[Any, dict | None]:
     """The config of :func:`train_run` and the checkpoint state to start from (``from_run``)."""
-    from netmarl.train import resolve_config
+    from netmarl.runconfig import resolve_config
 
     if not from_run:
         here: dict[str, Any] = {} if in_process is None else {"env.in_process": in_process}
@@ -253,7 +253,8 @@ def scaling(sizes: tuple[int, ...], seconds: int, in_process: bool) -> dict[str,
     episode length). The demand follows the grid's flow groups, so bigger grids also carry
     more vehicles."""
     from netmarl.envs import make
-    from netmarl.train import Trainer, resolve_config
+    from netmarl.runconfig import resolve_config
+    from netmarl.train import Trainer
 
     here = {"in_process": True} if in_process else {}
     rows = []
@@ -312,7 +313,8 @@ def breakdown_run(scenario: str, episodes: int = 2, compiled: bool = True) -> di
     bookkeeping). Timed wrappers, so SUMO runs in this process; ``episodes`` whole episodes
     after a warm-up one, on the policy's own traffic. ``params_sha256``: the trained
     parameters' digest at the end."""
-    from netmarl.train import Trainer, resolve_config
+    from netmarl.runconfig import resolve_config
+    from netmarl.train import Trainer
 
     cfg = resolve_config(scenario, "neurcomm", {"num_envs": 1, "env.in_process": True,
                                                 "compile": compiled})

@@ -102,7 +102,8 @@ def env_rate(B: int, steps: int, n_vehicles: int = 8) -> float:
 
 
 def trainer_for(scenario: str, algo: str, B: int, **extra: Any):
-    from netmarl.train import Trainer, resolve_config
+    from netmarl.runconfig import resolve_config
+    from netmarl.train import Trainer
 
     over = {"num_envs": B, "log_test_episodes": False, **extra}
     return Trainer(resolve_config(scenario, algo, over))

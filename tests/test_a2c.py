@@ -15,7 +15,8 @@ from netmarl.algos.a2c import (
 )
 from netmarl.config import ConfigError
 from netmarl.graph import AgentGraph
-from netmarl.train import Trainer, resolve_config
+from netmarl.runconfig import resolve_config
+from netmarl.train import Trainer
 from tests.helpers import directed_graph, spec_for
 
 

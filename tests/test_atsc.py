@@ -560,7 +560,8 @@ def test_wave_wait_state(cache):
 @pytest.mark.parametrize("algo", ["neurcomm", "imagcomm"])
 def test_training_update(cache, scenario, algo):
     """One NeurComm / ImagComm update on each scenario (Monaco: padded heterogeneous agents)."""
-    from netmarl.train import Trainer, resolve_config
+    from netmarl.runconfig import resolve_config
+    from netmarl.train import Trainer
 
     env_kw = {"env.episode_seconds": 100}
     if scenario == "atsc_grid":

@@ -6,7 +6,8 @@ import pytest
 import torch
 from torch._dynamo.utils import counters
 
-from netmarl.train import Trainer, resolve_config
+from netmarl.runconfig import resolve_config
+from netmarl.train import Trainer
 
 pytestmark = [
     pytest.mark.slow,

@@ -6,8 +6,9 @@ import torch
 
 from netmarl.config import ConfigError
 from netmarl.envs import make
+from netmarl.runconfig import resolve_config
 from netmarl.runs import RunDir
-from netmarl.train import Trainer, _padded_bytes, _unpack, resolve_config, train
+from netmarl.train import Trainer, _padded_bytes, _unpack, train
 
 CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="torch sees no CUDA device")
 

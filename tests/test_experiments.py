@@ -16,7 +16,8 @@ from netmarl.cli import main
 from netmarl.config import ConfigError
 from netmarl.experiments.runner import run_sweep
 from netmarl.experiments.sweep import SweepSpec, expand, load_spec, point_state
-from netmarl.train import resolve_config, train
+from netmarl.runconfig import resolve_config
+from netmarl.train import train
 
 TINY = {"a2c.batch_size": 30, "env.episode_seconds": 6.0, "env.done_granularity": 30}
 

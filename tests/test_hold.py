@@ -7,7 +7,8 @@ from netmarl.config import ConfigError
 from netmarl.envs import make
 from netmarl.envs.hold import HeldActions
 from netmarl.evaluate import evaluate
-from netmarl.train import resolve_config, train
+from netmarl.runconfig import resolve_config
+from netmarl.train import train
 
 
 def _actions(B, N, rng):

@@ -5,7 +5,8 @@ import pytest
 
 from netmarl.envs import make
 from netmarl.rollout import run_episodes
-from netmarl.train import Trainer, resolve_config
+from netmarl.runconfig import resolve_config
+from netmarl.train import Trainer
 
 SEEDS = list(range(2000, 2100, 10))
 

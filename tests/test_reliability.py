@@ -20,8 +20,9 @@ import torch
 
 from netmarl.cli import main
 from netmarl.config import ConfigError, load_yaml
+from netmarl.runconfig import resolve_config
 from netmarl.runs import CheckpointError, RunDir, RunDirError
-from netmarl.train import Trainer, resolve_config, train
+from netmarl.train import Trainer, train
 
 #: a neurcomm CACC run of 60-step episodes, one update per 30 steps, a checkpoint every 2
 TINY = ["--scenario", "cacc_catchup", "--algo", "neurcomm", "--set", "checkpoint_every=2",

@@ -13,8 +13,10 @@ from netmarl.cli import main
 from netmarl.config import ConfigError
 from netmarl.envs import scenario_names
 from netmarl.evaluate import evaluate
+from netmarl.presets import load_preset
+from netmarl.runconfig import TrainConfig, resolve_config
 from netmarl.runs import RunDir
-from netmarl.train import TrainConfig, load_preset, resolve_config, train
+from netmarl.train import train
 
 
 def tiny(algo, scenario="cacc_catchup", **extra):

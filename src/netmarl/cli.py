@@ -73,7 +73,8 @@ def _plain_path(flag: str, text: str) -> Path:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from netmarl.train import default_run_dir, resolve_config, train
+    from netmarl.runconfig import default_run_dir, resolve_config
+    from netmarl.train import train
 
     run_dir = _plain_path("--run-dir", args.run_dir) if args.run_dir is not None else None
     overrides = _overrides(args.set)

@@ -113,8 +113,8 @@ def load_run(run_dir: Path, checkpoint: str | None = None
              ) -> tuple[Any, Any, int, dict[str, Any], Path]:
     """Run folder, config, trained steps, checkpoint state and the checkpoint's path (the
     newest checkpoint that loads unless ``checkpoint`` names one)."""
+    from netmarl.runconfig import TrainConfig
     from netmarl.runs import CheckpointError, RunDir
-    from netmarl.train import TrainConfig
 
     run = RunDir(run_dir)
     if not run.config_path.is_file():

@@ -57,6 +57,7 @@ __all__ = [
     "RunLockedError",
     "ScalarLog",
     "resolve_under",
+    "upgrade_csv_header",
     "rng_state",
     "set_rng_state",
 ]
@@ -746,6 +747,22 @@ class RunDir:
 # ----------------------------------------------------------------------------------------------
 # Logs
 # ----------------------------------------------------------------------------------------------
+
+
+def upgrade_csv_header(path: Path, fieldnames: list[str]) -> None:
+    """Append the last of ``fieldnames`` to the header of a CSV written before that column
+    existed (a ``train.csv`` from before ``env_restarts``).
+
+    Old rows keep one field fewer, which CSV readers read as an empty last column.
+    """
+    if not path.is_file():
+        return
+    text = path.read_text(encoding="utf-8")
+    header, sep, rest = text.partition("\n")
+    if sep and header == ",".join(fieldnames[:-1]):
+        tmp = path.with_name(path.name + ".upgrade")
+        tmp.write_text(",".join(fieldnames) + "\n" + rest, encoding="utf-8")
+        os.replace(tmp, path)
 
 
 class CsvLog:

@@ -18,7 +18,7 @@ Every point is one run folder ``<root>/<scenario>/<label>/seed<k>`` where ``labe
 algorithm key followed by ``__key=value`` for each grid value that differs from the preset (e.g.
 ``imagcomm__imag_weight=10``); a grid value equal to the preset's maps to the plain folder, so
 the alpha study shares its alpha = 1 runs with Table 1. Before anything starts, every point's
-config is validated with :func:`netmarl.train.resolve_config`. A run whose
+config is validated with :func:`netmarl.runconfig.resolve_config`. A run whose
 ``eval/summary.json`` covers its training budget and evaluation seeds is skipped; a trained but
 unevaluated run is only evaluated; an interrupted run resumes from its checkpoint.
 """
@@ -236,7 +236,7 @@ def _label(algo: str, values: dict[str, Any], resolved: dict[str, Any],
 
 def _resolve(scenario: str, algo: str, overrides: dict[str, Any], where: str,
              preset: str = "paper") -> Any:
-    from netmarl.train import resolve_config
+    from netmarl.runconfig import resolve_config
 
     try:
         return resolve_config(scenario, algo, overrides, preset=preset)
@@ -330,8 +330,8 @@ def point_state(point: SweepPoint) -> str:
 
 
 def _check_config(point: SweepPoint, cfg: Any) -> None:
+    from netmarl.runconfig import RESUMABLE_KEYS, saved_config
     from netmarl.runs import RunDir
-    from netmarl.train import RESUMABLE_KEYS, saved_config
 
     run = RunDir(point.run_dir)
     if run.exists:

@@ -1,0 +1,212 @@
+"""The run config: its schema, how it is resolved from a preset and overrides, and what it
+builds (the run's env, its device, its default folder).
+
+``resolve_config(scenario, algo, overrides, preset)`` is the one way a run config is made: the
+preset's keys (:mod:`netmarl.presets`), then dotted overrides (``{"a2c.lr": 1e-3}``), validated
+with every nested section (scenario, protocol options) and the checks across them, before any
+simulator starts. Unknown keys and out-of-range values are one-line :class:`ConfigError` s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+import torch
+from pydantic import Field, model_validator
+
+from netmarl.algos import algorithm_names
+from netmarl.algos.a2c import A2CConfig
+from netmarl.config import ConfigError, StrictModel, build
+from netmarl.envs import env_config, make, scenario_names
+from netmarl.envs.hold import HeldActions
+from netmarl.presets import PAPER, load_preset
+
+__all__ = ["TrainConfig", "RESUMABLE_KEYS", "resolve_config", "resolve_device", "make_env",
+           "default_run_dir", "saved_config"]
+
+#: config keys a resumed run may change: the budget, fault tolerance, and settings that change
+#: neither the training data nor its random streams (test-episode logging, compilation)
+RESUMABLE_KEYS = frozenset({"total_steps", "max_env_restarts", "log_test_episodes", "compile",
+                            "device"})
+
+
+class TrainConfig(StrictModel):
+    """Everything that defines a training run (written to ``config.yaml``)."""
+
+    scenario: str
+    algo: str
+    preset: str = Field(PAPER, description="the preset these settings started from")
+    seed: int = Field(0, ge=0, description="seeds weights, sampling and episode seeds")
+    total_steps: int = Field(1_000_000, ge=1, description="control steps to train for")
+    num_envs: int = Field(1, ge=1, description="B env copies stepped together")
+    env: dict[str, Any] = Field(default_factory=dict, description="scenario config overrides")
+    a2c: A2CConfig = Field(default_factory=A2CConfig)
+    protocol: dict[str, Any] = Field(default_factory=dict, description="protocol options")
+    log_test_episodes: bool = Field(False, description="greedy test episode per train episode")
+    checkpoint_every: int = Field(100, ge=1, description="updates between checkpoints")
+    keep_checkpoints: int = Field(3, ge=1)
+    max_env_restarts: int = Field(
+        3, ge=0, description="consecutive simulator failures (a SUMO worker died) survived by "
+        "restarting every copy's episode; one more stops training (0: stop at the first)")
+    torch_threads: int = Field(1, ge=1, description="torch intra-op threads (with compile and "
+                               "more than one, torch's deterministic algorithms are turned on "
+                               "for the process, so that runs repeat)")
+    update_threads: int | None = Field(
+        None, ge=1, description="intra-op threads for the update alone (None: torch_threads); "
+        "acting is a chain of small products that more threads slow down, the update a large "
+        "batched pass that they speed up; the deterministic switch counts these threads too")
+    episode_seed_start: int | None = Field(None, ge=0, description="first training episode seed")
+    decision_interval: int = Field(
+        1, ge=1, description="control steps each decision is held for (the env keeps its own "
+        "steps and rewards; the policy decides every k of them, is credited with the sum of "
+        "the k rewards and discounted by a2c.gamma ** k); evaluation holds actions the same "
+        "way")
+    reuse_rollout_graph: bool | None = Field(
+        None, description="train on the rollout's own autograd graph instead of recomputing the "
+        "batch (same gradients); None: only when num_envs >= 4, where it is faster")
+    device: Literal["cpu", "cuda", "auto"] = Field(
+        "cpu", description="where the networks train (auto: a GPU if torch sees one); a "
+        "torch-native simulator (CACC env.backend=torch) runs there too, SUMO on the CPU")
+    compile: bool = Field(
+        False, description="compile the rollout step, the update and the optimiser step "
+        "(torch.compile; acting without autograd ahead of time with AOTInductor; needs a C++ "
+        "compiler): faster per step at small B, about a minute of compilation at start; "
+        "results equal eager up to float rounding")
+
+    @model_validator(mode="after")
+    def _check(self) -> TrainConfig:
+        if self.scenario not in scenario_names():
+            raise ValueError(f"unknown scenario {self.scenario!r}; valid: "
+                             f"{', '.join(scenario_names())}")
+        if self.algo not in algorithm_names():
+            raise ValueError(f"unknown algorithm {self.algo!r}; valid: "
+                             f"{', '.join(algorithm_names())}")
+        if self.num_envs % self.a2c.minibatches:
+            raise ValueError(f"a2c.minibatches={self.a2c.minibatches} must divide num_envs="
+                             f"{self.num_envs} (a minibatch is a group of env copies)")
+        if self.reuse_rollout_graph and not self.a2c.single_pass:
+            raise ValueError("reuse_rollout_graph=true needs one optimiser step per batch "
+                             "(a2c.epochs=1, a2c.minibatches=1)")
+        return self
+
+    @property
+    def reuses_rollout_graph(self) -> bool:
+        if self.reuse_rollout_graph is None:
+            return self.num_envs >= 4 and self.a2c.single_pass
+        return self.reuse_rollout_graph
+
+    @property
+    def first_episode_seed(self) -> int:
+        """Training seeds ``100000 (seed + 1) + k``: disjoint from evaluation seeds 2000-2490."""
+        return (self.episode_seed_start if self.episode_seed_start is not None
+                else 100_000 * (self.seed + 1))
+
+
+def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    parts = key.split(".")
+    node = data
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"--set {key}: {p!r} is not a section")
+    node[parts[-1]] = value
+
+
+def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None = None,
+                   preset: str = PAPER) -> TrainConfig:
+    """Preset + dotted overrides (``{"a2c.lr": 1e-3, "protocol.imag_weight": 10}``), validated.
+
+    Unknown keys anywhere (including scenario and protocol options) are one-line errors.
+    """
+    data = load_preset(scenario, algo, preset)
+    if "preset" in (overrides or {}):
+        raise ConfigError("'preset' names where the settings came from; choose it with "
+                          "--preset (resolve_config(..., preset=...)), not as an override")
+    for key, value in (overrides or {}).items():
+        _set_dotted(data, key, value)
+    cfg = build(TrainConfig, data, where="train config")
+    # validate the nested free-form sections now, before any simulator starts
+    from netmarl.algos import protocol_class
+
+    build(protocol_class(algo).Options, cfg.protocol, where=f"protocol ({algo})")
+    _check_decision_interval(cfg.decision_interval, env_config(scenario, **cfg.env))
+    resolve_device(cfg.device)
+    _check_written_paths(cfg.env)
+    return cfg
+
+
+def _check_decision_interval(k: int, env_cfg: Any) -> None:
+    """Every episode must end on a decision boundary (:mod:`netmarl.envs.hold`).
+
+    Raises:
+        ConfigError: naming the episode length or CACC's collision granularity that ``k`` does
+            not divide.
+    """
+    if env_cfg.episode_steps % k:
+        raise ConfigError(f"decision_interval={k} must divide the episode's "
+                          f"{env_cfg.episode_steps} control steps")
+    granularity = getattr(env_cfg, "done_granularity", None)
+    if granularity is not None and granularity % k:
+        raise ConfigError(f"decision_interval={k} must divide env.done_granularity="
+                          f"{granularity} (collided episodes end on its multiples)")
+
+
+def resolve_device(name: str) -> torch.device:
+    """``cpu``, ``cuda`` (refused where torch sees no GPU) or ``auto`` (a GPU if there is
+    one) as a :class:`torch.device`.
+
+    Raises:
+        ConfigError: ``cuda`` without a CUDA device (one line).
+    """
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("device=cuda: torch sees no CUDA device here (torch "
+                          f"{torch.__version__}); use device=cpu or auto")
+    return torch.device(name)
+
+
+def make_env(config: TrainConfig, num_envs: int, mode: str,
+             device: torch.device | None = None) -> Any:
+    """The run's batched env: the scenario's copies, with actions held for
+    ``decision_interval`` control steps where it is above 1. ``device`` is where a
+    torch-native simulator keeps its state (CPU simulators ignore it)."""
+    env = make(config.scenario, num_envs=num_envs, mode=mode, device=device, **config.env)
+    return HeldActions(env, config.decision_interval) if config.decision_interval > 1 else env
+
+
+#: env keys naming folders the environment writes into (ATSC network cache, SUMO temp files)
+WRITTEN_PATH_KEYS = ("cache_dir", "work_dir")
+
+
+def _check_written_paths(env: Mapping[str, Any]) -> None:
+    """Refuse ``..`` components in the folders an environment writes into (issue 7, item 5).
+
+    An absolute path is the user's explicit choice and is allowed; what is refused is a path that
+    climbs out of where it appears to point (``runs/../../etc``).
+
+    Raises:
+        ConfigError: naming the key and the value.
+    """
+    for key in WRITTEN_PATH_KEYS:
+        value = env.get(key)
+        if isinstance(value, str) and ".." in Path(value).parts:
+            raise ConfigError(f"env.{key}={value!r}: a folder that is written into may not "
+                              "contain '..' components")
+
+
+def default_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
+    """``runs/<scenario>/<algo>/seed<k>/`` (DESIGN.md)."""
+    return Path(root) / config.scenario / config.algo / f"seed{config.seed}"
+
+
+def saved_config(run: Any) -> dict[str, Any]:
+    """A run folder's config read with the current schema: keys added to :class:`TrainConfig`
+    since the run was written take their defaults, so an older run still resumes."""
+    raw = run.read_config()
+    try:
+        return TrainConfig.model_validate(raw).model_dump(mode="json")
+    except ValueError:  # not valid any more: compare as written, the check names the keys
+        return raw
