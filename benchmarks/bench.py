@@ -8,6 +8,7 @@
     python benchmarks/bench.py ab ...                 two variants in alternating fresh
                                                       processes, the paired ratio
     python benchmarks/bench.py act-step               the compiled acting step three ways
+    python benchmarks/bench.py device --device cuda   training on a GPU, torch platoon
     python benchmarks/bench.py memory ...             RSS over a long netmarl train run
     python benchmarks/bench.py suite [--quick]        everything BENCHMARKS.md shows, then report
     python benchmarks/bench.py report                 BENCHMARKS.md from the stored results
@@ -27,6 +28,7 @@ import ab
 import act_step
 import atsc
 import cacc
+import device
 import memory
 import report
 import suite
@@ -49,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         family = families.add_subparsers(dest="family", required=True, metavar="FAMILY")
         cacc.add_parser(subject, family)
         atsc.add_parser(subject, family)
-    for module in (ab, act_step, memory, suite, report):
+    for module in (ab, act_step, device, memory, suite, report):
         module.add_parser(sub)
     return parser
 

@@ -443,6 +443,23 @@ def paired(res: dict[str, Any]) -> list[str]:
     return lines
 
 
+def devices(res: dict[str, Any]) -> list[str]:
+    """One table per ``device_*.json`` (``bench.py device``), beside the CPU figures above."""
+    docs = [res[k] for k in sorted(res) if k.startswith("device_") and res[k]]
+    if not docs:
+        return ["", "### Training on a GPU", "",
+                "No GPU measurement is stored: `python benchmarks/bench.py device --device "
+                "cuda` on a GPU machine writes `benchmarks/results/device_cuda.json`, which "
+                "this page then shows (CACC NeurComm and ImagComm with the torch platoon at "
+                "B = 1 .. 4096, ATSC Grid NeurComm at B = 1)."]
+    lines = ["", "### Training on a device (torch platoon, float32)"]
+    for doc in docs:
+        rows = [[key, fmt(v)] for key, v in doc["training"].items()]
+        lines += ["", f"Device: {doc['device_name']} (`--device {doc['device']}`).", "",
+                  *table(["case", "env steps/s"], rows), *command(doc)]
+    return lines
+
+
 # ---------------------------------------------------------------------------- the page
 def markdown(res: dict[str, Any], plot: str, analysis: Path | None) -> str:
     lines = header(res) + targets(res)
@@ -452,7 +469,7 @@ def markdown(res: dict[str, Any], plot: str, analysis: Path | None) -> str:
     lines += cacc_breakdown(res.get("cacc_breakdown")) + act_step(res.get("act_step"))
     lines += atsc_throughput(res.get("atsc_throughput")) + atsc_floor(res)
     lines += atsc_breakdown(res.get("atsc_breakdown"))
-    lines += scaling(res, plot) + paired(res)
+    lines += scaling(res, plot) + paired(res) + devices(res)
     if analysis and analysis.is_file():
         lines += ["", analysis.read_text().strip()]
     return "\n".join(lines) + "\n"
