@@ -1,9 +1,9 @@
-# Table of effects, the base: ImagComm under the tuned preset (400k control steps, 2 seeds, both CACC scenarios).
+# Table of effects, the base: ImagComm under the tuned preset (200k control steps, 2 seeds, both CACC scenarios).
 root: runs/tuned_effects
 scenarios: [cacc_catchup, cacc_slowdown]
 algos: [imagcomm]
 seeds: [0, 1]
-steps: 400000
+steps: 200000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
 workers: 2

@@ -3,7 +3,7 @@ root: runs/tuned_effects
 scenarios: [cacc_catchup, cacc_slowdown]
 algos: [imagcomm]
 seeds: [0, 1]
-steps: 400000
+steps: 200000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
 workers: 2
