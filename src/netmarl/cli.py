@@ -26,10 +26,30 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
                 "description"):
         table.add_column(col)
     for name, e in SCENARIOS.items():
-        table.add_row(name, e.agents, e.obs_sizes, e.action_sizes, e.episode, e.simulator,
-                      e.description)
+        agents, obs, actions = _network_sizes(name) or (e.agents, e.obs_sizes, e.action_sizes)
+        table.add_row(name, agents, obs, actions, e.episode, e.simulator, e.description)
     Console(width=140).print(table)
     return 0
+
+
+def _network_sizes(name: str) -> tuple[str, str, str] | None:
+    """Agents, state and action sizes of a RESCO map read from its network file, or None
+    (another scenario, or sumo-rl not installed)."""
+    from netmarl.envs.atsc.custom import RESCO_MAPS, custom_layout, resco_files
+    from netmarl.envs.atsc.netfile import read_net
+
+    if name not in RESCO_MAPS:
+        return None
+    try:
+        net, _ = resco_files(name)
+    except ValueError:
+        return None
+    layout = custom_layout(read_net(net, any_network=True), dedupe=False)
+
+    def span(values: tuple[int, ...]) -> str:
+        return str(min(values)) if min(values) == max(values) else f"{min(values)}-{max(values)}"
+
+    return str(layout.n_agents), span(layout.obs_sizes), span(layout.action_sizes)
 
 
 def _cmd_algorithms(args: argparse.Namespace) -> int:
