@@ -1,6 +1,6 @@
 """Diagnostic: CACC runs evaluated with sampled actions beside their arg-max evaluation.
 
-The paper's CACC protocol (algo_spec 4.2) evaluates the arg-max action. A policy that is still
+The paper's CACC protocol (docs/algorithms.md, "Evaluation") evaluates the arg-max action. A policy that is still
 close to uniform can score well when it samples and badly when its arg-max is one fixed action;
 this script measures both on the same 50 held-out seeds, and the policy entropy at the end of
 training (mean of the last 100 training episodes, out of ln 4 = 1.386 for four actions).

@@ -1,7 +1,7 @@
-# ATSC end-to-end demonstration run in the founding session: NeurComm and ImagComm on the Grid,
-# 1 seed, 20k control steps with B = 2 SUMO copies (2 % of the paper's 1M), 3 evaluation episodes.
-# Far too short to learn; it exercises the path. Its own root: the 100k-step study
-# (atsc_table2.yaml) is what the committed report shows.
+# ATSC end-to-end demonstration: NeurComm and ImagComm on the Grid, 1 seed, 20k control steps
+# with B = 2 SUMO copies (2 % of the paper's 1M), 3 evaluation episodes. Far too short to learn;
+# it exercises the path. Its own root, not in results/report.md (the ATSC study there is
+# atsc_table2.yaml).
 root: runs/atsc_smoke_20k
 scenarios: [atsc_grid]
 algos: [neurcomm, imagcomm]

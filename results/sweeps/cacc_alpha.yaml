@@ -1,7 +1,7 @@
 # Reduced-budget imagination-weight study (Figure 4) on CACC: ImagComm, the paper's five alphas,
-# 1 seed, 50k steps, B = 8, in its own root (results/alpha_50k/ was made from these runs; the
-# founding session ran them inside runs/repro, sharing alpha = 1 with the Table 1 sweep, and
-# they were copied to their own root before that sweep extended its runs to 1M steps).
+# 1 seed, 50k steps, B = 8, in its own root; results/alpha_50k/ is its report. The same root as
+# cacc_alpha_1m.yaml, which extends these runs to 1M steps from their checkpoints. The alpha = 1
+# point is the configuration of Table 1's ImagComm seed 0.
 root: runs/alpha
 scenarios: [cacc_catchup, cacc_slowdown]
 algos: [imagcomm]

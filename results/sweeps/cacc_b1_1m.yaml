@@ -1,11 +1,8 @@
-# The paper's own batch: B = 1 env copy, 1M control steps (16,667 updates of T = 60), seed 0,
-# every learned method, compiled, test episodes off, 50 held-out evaluation seeds. A diagnostic
-# beside Table 1 (which trains at B = 8): one or two seeds per method rank nothing. As committed
-# every point ran, in parts: NeurComm and ImagComm on both scenarios in the fifth and sixth
-# sessions, the other four on Catch-up in the sixth and on Slow-down in the seventh
-# (`--scenarios cacc_slowdown`; finished runs are skipped); seed 1 on Catch-up in the seventh
-# (`--scenarios cacc_catchup --seeds 1`) and on Slow-down in the eighth (`--scenarios
-# cacc_slowdown --seeds 1`).
+# The paper's own batch: B = 1 env copy, 1M control steps (16,667 updates of T = 60), every
+# learned method on both CACC scenarios, compiled, test episodes off, 50 held-out evaluation
+# seeds (results/b1_1m/). A diagnostic beside Table 1 (which trains at B = 8): one or two seeds
+# per method rank nothing. The file lists seed 0; results/b1_1m/ also holds seed 1
+# (`--seeds 1`). `--scenarios` and `--algos` run a part of it; finished runs are skipped.
 root: runs/b1
 scenarios: [cacc_catchup, cacc_slowdown]
 algos: [ia2c, neurcomm, commnet, dial, imagcomm, neurcomm_2hop]

@@ -1,7 +1,7 @@
-# CACC Table 1 at the paper's budget: the six learned methods, 1M control steps, seeds 0, 1, 2
-# (the founding session's 50k runs of seeds 0 and 1 were extended from their checkpoints; seed 2
-# was trained from scratch in the fifth session), B = 8 env copies (the paper steps one copy),
-# 50 held-out evaluation seeds.
+# CACC Table 1 at the paper's budget (results/report.md): the six learned methods, 1M control
+# steps, seeds 0, 1, 2, B = 8 env copies (the paper steps one copy), 50 held-out evaluation
+# seeds. In the committed results seeds 0 and 1 are 50k-step runs of cacc_table1.yaml (same
+# root) extended from their checkpoints; seed 2 was trained from scratch.
 # The greedy test episode after every training episode (the reference's CACC curve) is off from
 # 50k steps on: at B = 8 it cost about four times the training itself. Learning curves of these
 # runs use the training episodes.
