@@ -64,7 +64,7 @@ def _cmd_algorithms(args: argparse.Namespace) -> int:
         print(f"{key:15s} {doc.strip().splitlines()[0] if doc.strip() else ''}")
     print("\npresets (`netmarl train --preset NAME`):")
     for scenario in scenario_names():
-        print(f"  {scenario:15s} {', '.join(preset_names(scenario))}")
+        print(f"  {scenario:18s} {', '.join(preset_names(scenario))}")
     return 0
 
 
