@@ -1,8 +1,5 @@
-"""Any SUMO network (``atsc_custom``), the RESCO maps and the max-pressure controller.
-
-A tiny network is built in the test with netconvert: a 4-way signal ``A`` and a 3-way (T)
-signal ``B`` one road apart, plus an unsignalled junction ``C`` on a road from ``B``.
-"""
+"""Any SUMO network (``atsc_custom``), the RESCO maps and the max-pressure controller, on the
+tiny network of :func:`tests.helpers.tiny_network` (built with netconvert in the test)."""
 
 from __future__ import annotations
 
@@ -20,42 +17,12 @@ from netmarl.envs.atsc.custom import green_phases, signal_neighbors
 from netmarl.envs.atsc.grid import _netconvert_binary
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.signals import transition_state
-
-NODES = """<nodes>
-  <node id="A" x="0" y="0" type="traffic_light"/>
-  <node id="B" x="200" y="0" type="traffic_light"/>
-  <node id="C" x="400" y="0" type="priority"/>
-  <node id="W" x="-200" y="0" type="priority"/>
-  <node id="N" x="0" y="200" type="priority"/>
-  <node id="S" x="0" y="-200" type="priority"/>
-  <node id="BN" x="200" y="200" type="priority"/>
-  <node id="E" x="600" y="0" type="priority"/>
-</nodes>
-"""
-ROADS = [("W", "A"), ("N", "A"), ("S", "A"), ("A", "B"), ("BN", "B"), ("B", "C"), ("C", "E")]
-EDGES = "<edges>\n" + "".join(
-    f'  <edge id="{a}{b}" from="{a}" to="{b}" numLanes="1" speed="13.9"/>\n'
-    f'  <edge id="{b}{a}" from="{b}" to="{a}" numLanes="1" speed="13.9"/>\n'
-    for a, b in ROADS) + "</edges>\n"
-ROUTES = """<routes>
-  <vType id="car" length="5" minGap="2.5"/>
-  <flow id="we" type="car" begin="0" end="600" vehsPerHour="600" from="WA" to="CE"/>
-  <flow id="nw" type="car" begin="0" end="600" vehsPerHour="300" from="NA" to="AW"/>
-  <flow id="sb" type="car" begin="0" end="600" vehsPerHour="300" from="SA" to="BBN"/>
-</routes>
-"""
+from tests.helpers import EDGES, NODES, ROUTES, tiny_network
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory) -> tuple[str, str]:
-    folder = tmp_path_factory.mktemp("tiny-net")
-    (folder / "t.nod.xml").write_text(NODES)
-    (folder / "t.edg.xml").write_text(EDGES)
-    subprocess.run([_netconvert_binary(), "--node-files", "t.nod.xml", "--edge-files",
-                    "t.edg.xml", "--output-file", "t.net.xml", "--no-warnings", "true"],
-                   cwd=folder, check=True, capture_output=True, timeout=120)
-    (folder / "t.rou.xml").write_text(ROUTES)
-    return str(folder / "t.net.xml"), str(folder / "t.rou.xml")
+    return tiny_network(tmp_path_factory.mktemp("tiny-net"))
 
 
 def _make(tiny, **kw):

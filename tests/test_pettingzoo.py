@@ -1,19 +1,31 @@
+import importlib.util
+
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
 from netmarl.envs import SCENARIOS, make_parallel_env
+from netmarl.envs.atsc.custom import RESCO_MAPS
+from tests.helpers import tiny_network
 
 
 @pytest.mark.parametrize("scenario", list(SCENARIOS))
 def test_parallel_api(scenario, tmp_path):
     """Every registered scenario through the adapter: numpy ones past an episode end, SUMO
-    ones for 30 steps of a 100 s episode (a network build and a simulator start each)."""
+    ones for 30 steps of a 100 s episode (a network build and a simulator start each);
+    ``atsc_custom`` on the tiny test network, the RESCO maps where sumo-rl is installed."""
     if SCENARIOS[scenario].simulator == "numpy":
         env, cycles = make_parallel_env(scenario), 650
     else:
-        env, cycles = make_parallel_env(scenario, episode_seconds=100,
-                                        cache_dir=str(tmp_path)), 30
+        extra = {"cache_dir": str(tmp_path)}
+        if scenario == "atsc_custom":
+            net, routes = tiny_network(tmp_path)
+            extra = {"net_file": net, "route_files": [routes]}
+        elif scenario in RESCO_MAPS:
+            if importlib.util.find_spec("sumo_rl") is None:
+                pytest.skip("the RESCO maps come with sumo-rl: pip install 'netmarl[resco]'")
+            extra = {}
+        env, cycles = make_parallel_env(scenario, episode_seconds=100, **extra), 30
     try:
         parallel_api_test(env, num_cycles=cycles)
     finally:
