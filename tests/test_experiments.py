@@ -439,3 +439,26 @@ def test_cacc_curve_uses_test_episodes_only_when_every_episode_has_one(tmp_path)
     last = {row["seed"]: row["reward"] for row in curves if row["episode"] == 2}
     assert last[0] == pytest.approx(-45.0)  # moving average of the two test episodes
     assert last[1] == pytest.approx(-450.0)  # training episodes throughout, never a mix
+
+
+def test_table_of_effects_sets_each_variant_beside_its_base(tmp_path, capsys):
+    from netmarl.experiments.effects import study_variants
+
+    for seed, (base, var) in enumerate([(-50.0, -80.0), (-70.0, -100.0)]):
+        write_run(tmp_path, "cacc_catchup", "imagcomm", seed,
+                  {"mean_reward": base, "sampled_mean_reward": base - 5})
+        write_run(tmp_path, "cacc_catchup", "imagcomm__advantage_norm=false", seed,
+                  {"mean_reward": var, "collisions": 3})
+    (tmp_path / "cacc_catchup" / "ovm_3" / "seed0" / "eval").mkdir(parents=True)
+    (tmp_path / "cacc_catchup" / "ovm_3" / "seed0" / "eval" / "summary.json").write_text(
+        json.dumps({"scenario": "cacc_catchup", "algo": "ovm_3", "seed": 0,
+                    "mean_reward": -78.24, "episodes": 50, "collisions": 0}))
+    variants, controllers = study_variants(tmp_path)
+    assert [(v.lever, v.mean("mean_reward")) for v in variants] == [
+        ("", -60.0), ("advantage_norm=false", -90.0)]
+    assert controllers == {("cacc_catchup", "ovm_3"): -78.24}
+    assert main(["effects", str(tmp_path), "--out", str(tmp_path / "e.md")]) == 0
+    text = (tmp_path / "e.md").read_text()
+    assert "| **base** | imagcomm | -60.00 | -50.0 / -70.0 | — | 0 / 100 | -65.00 |" in text
+    assert "| advantage_norm=false | imagcomm | -90.00 | -80.0 / -100.0 | -30.00 | 6 / 100 |" in text
+    assert "`ovm_3` -78.24" in text

@@ -35,7 +35,7 @@ CONTROLLERS = {"greedy": "atsc", "max_pressure": "atsc", "fixed_time": "atsc", "
 
 #: what each controller does, in a few words (printed beside its score)
 CONTROLLER_NOTES = {
-    "greedy": "per node the phase with the most waiting traffic on its green links",
+    "greedy": "per node the phase whose green links carry the most approaching traffic",
     "max_pressure": "per node the phase of largest upstream-minus-downstream pressure",
     "fixed_time": "every node cycles through its phases, 30 s each",
     "ovm_0": "alpha = beta = 0: every vehicle keeps its speed",

@@ -1,4 +1,5 @@
-"""``netmarl sweep | plot | report``: registered into the main parser by :mod:`netmarl.cli`.
+"""``netmarl sweep | plot | report | effects``: registered into the main parser by
+:mod:`netmarl.cli`.
 
 Errors are raised as ``ValueError`` / ``FileNotFoundError`` / ``RuntimeError`` / ``OSError``,
 which the main CLI turns into one line on stderr and exit status 2.
@@ -111,6 +112,14 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_effects(args: argparse.Namespace) -> int:
+    """``netmarl effects ROOT --out effects.md``."""
+    from netmarl.experiments.effects import write_effects
+
+    print(f"wrote {write_effects(args.root, args.out)}")
+    return 0
+
+
 def _add_sweep(sub: Any) -> None:
     sw = sub.add_parser(
         "sweep", help="train and evaluate scenarios x algorithms x seeds x grid values",
@@ -150,10 +159,16 @@ def _add_plot_report(sub: Any) -> None:
     rp.add_argument("--figures", help="figures folder to link (default: <out folder>/figures)")
     rp.add_argument("--export-csv", metavar="DIR",
                     help="also write the small CSVs the figures and tables are made from")
+    ef = sub.add_parser("effects", help="a training study's table of effects (markdown)",
+                        description="Each variant of a study root (a sweep's method folders "
+                        "<algo>__<key>=<value>) beside its base (<algo>): greedy and sampled "
+                        "scores, collisions, entropy and imagination-target variance at the end.")
+    ef.add_argument("root", help="the study's runs root")
+    ef.add_argument("--out", default="effects.md", help="markdown file (default effects.md)")
 
 
 def register(sub: Any) -> dict[str, Handler]:
-    """Add ``sweep``, ``plot`` and ``report`` to the main CLI's subparsers.
+    """Add ``sweep``, ``plot``, ``report`` and ``effects`` to the main CLI's subparsers.
 
     Args:
         sub: the ``argparse`` subparsers object of ``netmarl``.
@@ -163,4 +178,4 @@ def register(sub: Any) -> dict[str, Handler]:
     """
     _add_sweep(sub)
     _add_plot_report(sub)
-    return {"sweep": cmd_sweep, "plot": cmd_plot, "report": cmd_report}
+    return {"sweep": cmd_sweep, "plot": cmd_plot, "report": cmd_report, "effects": cmd_effects}

@@ -39,7 +39,8 @@ __all__ = ["Run", "find_runs", "collect_tables", "export_tables", "load_tables",
            "TABLE_NAMES", "SUMMARY_METRICS"]
 
 TABLE_NAMES = ("runs", "curves", "atsc_traffic", "cacc_episode")
-SUMMARY_METRICS = ("mean_reward", "std_reward", "collisions", "avg_queue_length",
+SUMMARY_METRICS = ("mean_reward", "std_reward", "collisions", "sampled_mean_reward",
+                   "sampled_collisions", "avg_queue_length",
                    "avg_speed_mps", "avg_intersection_delay_s", "trip_delay_s",
                    "trip_duration_s")
 CURVE_WINDOW = 100      # episodes (paper sec. 5.2; docs/algorithms.md, "Learning curves")
@@ -139,6 +140,7 @@ def _run_row(run: Run, root: Path) -> dict[str, Any]:
     protocol = run.config.get("protocol", {}) or {}
     row: dict[str, Any] = {
         "scenario": run.scenario, "method": run.method, "algo": run.algo, "seed": run.seed,
+        "preset": run.config.get("preset", "paper" if run.config else None),
         "imag_weight": protocol.get("imag_weight") if run.algo == "imagcomm" else None,
         "total_steps": run.config.get("total_steps"), "trained_steps": s.get("trained_steps"),
         "episodes": s.get("episodes")}
