@@ -1,4 +1,5 @@
-"""A killed sweep leaves no training running (its workers die with it, releasing their locks)."""
+"""A killed sweep leaves no training running: its workers checkpoint and die with it, releasing
+their locks."""
 
 import os
 import signal
@@ -39,3 +40,5 @@ def test_sigkill_of_the_sweep_ends_its_workers(tmp_path):
     while time.time() < deadline and any(_alive(k) for k in kids):
         time.sleep(0.2)
     assert not any(_alive(k) for k in kids)
+    training = [csv.parent for csv in tmp_path.glob("cacc_catchup/*/seed0/train.csv")]
+    assert any(list((run / "checkpoints").glob("ckpt_*.pt")) for run in training)

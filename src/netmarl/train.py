@@ -488,7 +488,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
     """
     run = RunDir(run_dir if run_dir is not None else default_run_dir(config)).create()
     data = config.model_dump(mode="json")
-    with run.lock():
+    with run.lock(), _StopOnSignal() as stop:  # a stop during set-up is honoured too
         if fresh:
             run.clear()
         else:
@@ -503,8 +503,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
             csv = CsvLog.resume(run.train_csv, TRAIN_FIELDS, keep_until=trainer.episodes)
             tb = ScalarLog(run.tb_dir, purge_step=trainer.env_steps if resumed else None)
             try:
-                with _StopOnSignal() as stop:
-                    _loop(trainer, run, csv, tb, stop_after_updates, stop)
+                _loop(trainer, run, csv, tb, stop_after_updates, stop)
             finally:
                 csv.close()
                 tb.close()

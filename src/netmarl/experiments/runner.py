@@ -17,6 +17,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -114,17 +115,39 @@ def write_results(path: Path, rows: Iterable[dict[str, Any]], grid: list[str]) -
     os.replace(tmp, path)
 
 
+#: the sweep process that started this worker (set by the worker initializer)
+_SWEEP_PID: int | None = None
+
+
 def _die_with_parent() -> None:
     """Worker initializer: ignore SIGINT (the sweep process passes a stop on as SIGTERM, so
-    a Ctrl-C that reaches the whole process group counts once) and, on Linux, ask the kernel
-    to send SIGTERM when the sweep process dies (a killed sweep would otherwise leave its
-    trainings running, holding their locks). SIGTERM makes a training checkpoint and stop."""
+    a Ctrl-C that reaches the whole process group counts once) and watch the sweep process:
+    when it dies (a killed sweep would otherwise leave its trainings running, holding their
+    locks) the worker sends itself one SIGTERM, so its training checkpoints and stops, and
+    :func:`_run_in_worker` then ends the worker. (Linux's PR_SET_PDEATHSIG would signal once
+    per exiting thread of the sweep, and a second SIGTERM means "stop without a checkpoint".)
+    """
+    global _SWEEP_PID
+    _SWEEP_PID = os.getppid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        import ctypes
+    threading.Thread(target=_stop_when_orphaned, args=(_SWEEP_PID,), daemon=True,
+                     name="netmarl-parent-watch").start()
 
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+
+def _stop_when_orphaned(parent: int, poll_s: float = 0.25) -> None:
+    while os.getppid() == parent:
+        time.sleep(poll_s)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _run_in_worker(run_fn: RunFn, point: SweepPoint) -> dict[str, Any]:
+    """Run one point; a worker whose sweep process has died exits instead of returning (no
+    one would read its result, and the pool's queue would keep it waiting for ever)."""
+    try:
+        return run_fn(point)
+    finally:  # also after a second SIGTERM's SystemExit, which the pool would catch
+        if _SWEEP_PID is not None and os.getppid() != _SWEEP_PID:
+            os._exit(128 + signal.SIGTERM)
 
 
 #: seconds a stopped Ray sweep waits for its cancelled tasks before shutting Ray down
@@ -177,7 +200,7 @@ def _run_local(points: list[SweepPoint], workers: int, run_fn: RunFn, on_done: O
 
     try:
         with _forward_stops(forward):
-            futures = {pool.submit(run_fn, p): p for p in points}
+            futures = {pool.submit(_run_in_worker, run_fn, p): p for p in points}
             for future in as_completed(futures):
                 try:
                     row = future.result()
