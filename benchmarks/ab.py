@@ -103,7 +103,7 @@ def timed_episode(trainer: Any, timer: CallTimer, iters: int,
     for _ in range(iters):
         trainer.iteration()
     wall = time.perf_counter() - t0
-    steps = iters * trainer.config.a2c.batch_size
+    steps = (trainer.env_steps - env_steps0) / trainer.config.num_envs  # control steps
     out = {"total": 1e3 * wall / steps, "env_step": 1e3 * timer.spent["env_step"] / steps,
            "env_steps_per_s": (trainer.env_steps - env_steps0) / wall}
     if sumo0 is not None:
@@ -117,8 +117,12 @@ def timed_episode(trainer: Any, timer: CallTimer, iters: int,
 def measure_side(scenario: str, algo: str, overrides: dict[str, Any], warmup_episodes: int,
                  episodes: int, floor: bool) -> dict[str, Any]:
     """One variant's training in this process (:func:`run_pairs` calls it in a fresh one)."""
-    from netmarl.runconfig import resolve_config
     from netmarl.train import Trainer
+
+    try:
+        from netmarl.runconfig import resolve_config
+    except ImportError:  # a revision from before the config moved out of netmarl.train
+        from netmarl.train import resolve_config  # type: ignore[attr-defined, no-redef]
 
     check_preloaded()
     cfg = resolve_config(scenario, algo, {"log_test_episodes": False, **overrides})
@@ -126,7 +130,8 @@ def measure_side(scenario: str, algo: str, overrides: dict[str, Any], warmup_epi
     timer = CallTimer()
     try:
         timer.wrap("env_step", trainer.env, "step")
-        iters = max(1, trainer.env.spec.episode_steps // cfg.a2c.batch_size)
+        per_update = cfg.a2c.batch_size * getattr(cfg, "decision_interval", 1)  # control steps
+        iters = max(1, trainer.env.spec.episode_steps // per_update)
         t0 = time.perf_counter()
         for _ in range(iters * warmup_episodes):
             trainer.iteration()
@@ -140,7 +145,7 @@ def measure_side(scenario: str, algo: str, overrides: dict[str, Any], warmup_epi
     return {"ms_per_step": {k: float(np.median([r[k] for r in rows])) for k in rows[0]
                             if k not in ("vs_floor", "env_steps_per_s")},
             "env_steps_per_s": float(np.median([r["env_steps_per_s"] for r in rows])),
-            "steps_per_episode": iters * cfg.a2c.batch_size, "warmup_s": warmup,
+            "steps_per_episode": iters * per_update, "warmup_s": warmup,
             "episodes": rows, "params_sha256": digest,
             "ld_preload": os.environ.get("LD_PRELOAD")}
 
