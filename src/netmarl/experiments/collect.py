@@ -42,7 +42,7 @@ TABLE_NAMES = ("runs", "curves", "atsc_traffic", "cacc_episode")
 SUMMARY_METRICS = ("mean_reward", "std_reward", "collisions", "sampled_mean_reward",
                    "sampled_collisions", "avg_queue_length",
                    "avg_speed_mps", "avg_intersection_delay_s", "trip_delay_s",
-                   "trip_duration_s")
+                   "trip_duration_s", "finished_trips")
 CURVE_WINDOW = 100      # episodes (paper sec. 5.2; docs/algorithms.md, "Learning curves")
 CURVE_POINTS = 300      # points kept per run in curves.csv
 TRAFFIC_WINDOW = 60     # seconds (reference notebook's rolling window; docs/algorithms.md,
