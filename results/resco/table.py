@@ -2,7 +2,7 @@
 evaluation episodes, from the exported ``data/runs.csv``.
 
     netmarl report runs/resco --out /dev/null --export-csv results/resco/data
-    python results/resco/table.py > results/resco/table.md
+    python results/resco/table.py
 """
 
 from __future__ import annotations
