@@ -8,8 +8,8 @@ Controllers evaluated into the same root (``ovm_3``, ``greedy``) are the referen
 For every (scenario, lever, algorithm) the table gives the mean over seeds of the greedy
 (arg-max) evaluation, its difference from the base of the same algorithm, the collided episodes,
 the sampled-action evaluation (CACC), the training entropy at the end and, for ImagComm, the
-variance of the imagination target at the end (``imag_target_var``; near zero means the target
-collapsed). Every number is read from the runs' ``eval/summary.json`` and ``train.csv``.
+variance of the imagination target over the first and the last episodes (``imag_target_var``; a
+fall by orders of magnitude to near zero means the target collapsed). Every number is read from the runs' ``eval/summary.json`` and ``train.csv``.
 """
 
 from __future__ import annotations
@@ -52,13 +52,17 @@ class Variant:
         return (sum(int(s.get("collisions", 0)) for s in done),
                 sum(int(s.get("episodes", 0)) for s in done))
 
-    def at_end(self, column: str) -> float | None:
-        """Mean over seeds of a train.csv column over the last :data:`END_ROWS` episodes."""
+    def at_end(self, column: str, start: bool = False) -> float | None:
+        """Mean over seeds of a train.csv column over the last :data:`END_ROWS` episodes (the
+        first ones with ``start=True``)."""
         ends = []
         for run in self.runs:
             col = _read_csv_columns(run.path / "train.csv").get(column)
-            if col is not None and np.isfinite(col[-END_ROWS:]).any():
-                ends.append(float(np.nanmean(col[-END_ROWS:])))
+            if col is None:
+                continue
+            part = col[:END_ROWS] if start else col[-END_ROWS:]
+            if np.isfinite(part).any():
+                ends.append(float(np.nanmean(part)))
         return float(np.mean(ends)) if ends else None
 
 
@@ -84,6 +88,16 @@ def _num(x: float | None, digits: int = 2) -> str:
     return "—" if x is None else f"{x:,.{digits}f}"
 
 
+def _sci(x: float | None) -> str:
+    """Two significant digits: a collapsed target's variance (1e-7) stays visible."""
+    return "—" if x is None else f"{x:.1e}"
+
+
+def _target_var(v: Variant) -> str:
+    first, last = v.at_end("imag_target_var", start=True), v.at_end("imag_target_var")
+    return "—" if last is None else f"{_sci(first)} → {_sci(last)}"
+
+
 def _seeds_text(v: Variant) -> str:
     return " / ".join(f"{x:,.1f}" for x in v.values("mean_reward")) or "—"
 
@@ -100,7 +114,7 @@ def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str],
         if refs:
             lines += [f"Controllers on the same episodes: {refs}.", ""]
         lines += ["| lever | algo | greedy, mean over seeds | per seed | Δ vs base | collided | "
-                  "sampled | entropy at end | target var at end | steps |",
+                  "sampled | entropy at end | target var, start → end | steps |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for v in (v for v in variants if v.scenario == scenario):
             mean, ref = v.mean("mean_reward"), base.get((v.scenario, v.algo))
@@ -111,7 +125,7 @@ def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str],
             lines.append(
                 f"| {v.lever or '**base**'} | {v.algo} | {_num(mean)} | {_seeds_text(v)} | "
                 f"{delta} | {hit} / {total} | {_num(v.mean('sampled_mean_reward'))} | "
-                f"{_num(v.at_end('entropy'), 3)} | {_num(v.at_end('imag_target_var'), 4)} | "
+                f"{_num(v.at_end('entropy'), 3)} | {_target_var(v)} | "
                 f"{_num(steps, 0)} |")
     return "\n".join(lines).lstrip("\n") + "\n"
 
