@@ -162,7 +162,8 @@ def _add_plot_report(sub: Any) -> None:
     ef = sub.add_parser("effects", help="a training study's table of effects (markdown)",
                         description="Each variant of a study root (a sweep's method folders "
                         "<algo>__<key>=<value>) beside its base (<algo>): greedy and sampled "
-                        "scores, collisions, entropy and imagination-target variance at the end.")
+                        "scores, collisions, the entropy at the end and the imagination target's "
+                        "variance at the start and the end.")
     ef.add_argument("root", help="the study's runs root")
     ef.add_argument("--out", default="effects.md", help="markdown file (default effects.md)")
 

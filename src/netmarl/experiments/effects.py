@@ -8,8 +8,9 @@ Controllers evaluated into the same root (``ovm_3``, ``greedy``) are the referen
 For every (scenario, lever, algorithm) the table gives the mean over seeds of the greedy
 (arg-max) evaluation, its difference from the base of the same algorithm, the collided episodes,
 the sampled-action evaluation (CACC), the training entropy at the end and, for ImagComm, the
-variance of the imagination target over the first and the last episodes (``imag_target_var``; a
-fall by orders of magnitude to near zero means the target collapsed). Every number is read from the runs' ``eval/summary.json`` and ``train.csv``.
+variance of the imagination target over the first and the last episodes (``imag_target_var``;
+a fall by orders of magnitude to near zero means the target collapsed). Every number is read
+from the runs' ``eval/summary.json`` and ``train.csv``.
 """
 
 from __future__ import annotations
@@ -52,15 +53,15 @@ class Variant:
         return (sum(int(s.get("collisions", 0)) for s in done),
                 sum(int(s.get("episodes", 0)) for s in done))
 
-    def at_end(self, column: str, start: bool = False) -> float | None:
+    def episode_mean(self, column: str, first: bool = False) -> float | None:
         """Mean over seeds of a train.csv column over the last :data:`END_ROWS` episodes (the
-        first ones with ``start=True``)."""
+        first ones with ``first=True``)."""
         ends = []
         for run in self.runs:
             col = _read_csv_columns(run.path / "train.csv").get(column)
             if col is None:
                 continue
-            part = col[:END_ROWS] if start else col[-END_ROWS:]
+            part = col[:END_ROWS] if first else col[-END_ROWS:]
             if np.isfinite(part).any():
                 ends.append(float(np.nanmean(part)))
         return float(np.mean(ends)) if ends else None
@@ -94,8 +95,8 @@ def _sci(x: float | None) -> str:
 
 
 def _target_var(v: Variant) -> str:
-    first, last = v.at_end("imag_target_var", start=True), v.at_end("imag_target_var")
-    return "—" if last is None else f"{_sci(first)} → {_sci(last)}"
+    start, end = v.episode_mean("imag_target_var", first=True), v.episode_mean("imag_target_var")
+    return "—" if end is None else f"{_sci(start)} → {_sci(end)}"
 
 
 def _seeds_text(v: Variant) -> str:
@@ -125,7 +126,7 @@ def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str],
             lines.append(
                 f"| {v.lever or '**base**'} | {v.algo} | {_num(mean)} | {_seeds_text(v)} | "
                 f"{delta} | {hit} / {total} | {_num(v.mean('sampled_mean_reward'))} | "
-                f"{_num(v.at_end('entropy'), 3)} | {_target_var(v)} | "
+                f"{_num(v.episode_mean('entropy'), 3)} | {_target_var(v)} | "
                 f"{_num(steps, 0)} |")
     return "\n".join(lines).lstrip("\n") + "\n"
 
