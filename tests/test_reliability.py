@@ -774,9 +774,12 @@ def test_a_killed_worker_is_named_by_its_signal():
 
 @pytest.mark.slow
 def test_a_stopped_sweep_passes_the_stop_to_its_workers(tmp_path):
+    """Seed 1 is already queued to the one worker when the stop comes (the pool hands out a
+    task ahead); it must not start."""
     root = tmp_path / "sweep"
     cmd = cli_command("sweep", "--root", str(root), "--scenarios", "cacc_catchup", "--algos",
-                      "neurcomm", "--steps", "1000000", "--no-progress",
+                      "neurcomm", "--seeds", "0,1", "--workers", "1", "--steps", "1000000",
+                      "--no-progress",
                       *[a for pair in zip(["--set"] * 4, ["checkpoint_every=100000",
                                                           "env.episode_seconds=6",
                                                           "env.done_granularity=30",
@@ -795,3 +798,4 @@ def test_a_stopped_sweep_passes_the_stop_to_its_workers(tmp_path):
     assert "asking the running points to checkpoint" in err
     (ckpt,) = run.checkpoints()  # written at the stop: periodic checkpoints are off
     assert run.load_checkpoint(ckpt)["counters"]["env_steps"] >= 120
+    assert not (root / "cacc_catchup" / "neurcomm" / "seed1").exists(), err

@@ -117,18 +117,22 @@ def write_results(path: Path, rows: Iterable[dict[str, Any]], grid: list[str]) -
 
 #: the sweep process that started this worker (set by the worker initializer)
 _SWEEP_PID: int | None = None
+#: set by the sweep process when it stops (a multiprocessing Event shared with every worker)
+_SWEEP_STOPPED: Any = None
 
 
-def _die_with_parent() -> None:
+def _init_worker(stopped: Any) -> None:
     """Worker initializer: ignore SIGINT (the sweep process passes a stop on as SIGTERM, so
-    a Ctrl-C that reaches the whole process group counts once) and watch the sweep process:
-    when it dies (a killed sweep would otherwise leave its trainings running, holding their
-    locks) the worker sends itself one SIGTERM, so its training checkpoints and stops, and
-    :func:`_run_in_worker` then ends the worker. (Linux's PR_SET_PDEATHSIG would signal once
-    per exiting thread of the sweep, and a second SIGTERM means "stop without a checkpoint".)
+    a Ctrl-C that reaches the whole process group counts once), keep the sweep's stop flag,
+    and watch the sweep process: when it dies (a killed sweep would otherwise leave its
+    trainings running, holding their locks) the worker sends itself one SIGTERM, so its
+    training checkpoints and stops, and :func:`_run_in_worker` then ends the worker. (Linux's
+    PR_SET_PDEATHSIG would signal once per exiting thread of the sweep, and a second SIGTERM
+    means "stop without a checkpoint".)
     """
-    global _SWEEP_PID
+    global _SWEEP_PID, _SWEEP_STOPPED
     _SWEEP_PID = os.getppid()
+    _SWEEP_STOPPED = stopped
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_stop_when_orphaned, args=(_SWEEP_PID,), daemon=True,
                      name="netmarl-parent-watch").start()
@@ -140,9 +144,12 @@ def _stop_when_orphaned(parent: int, poll_s: float = 0.25) -> None:
     os.kill(os.getpid(), signal.SIGTERM)
 
 
-def _run_in_worker(run_fn: RunFn, point: SweepPoint) -> dict[str, Any]:
-    """Run one point; a worker whose sweep process has died exits instead of returning (no
-    one would read its result, and the pool's queue would keep it waiting for ever)."""
+def _run_in_worker(run_fn: RunFn, point: SweepPoint) -> dict[str, Any] | None:
+    """Run one point, unless the sweep has stopped; a worker whose sweep process has died
+    exits instead of returning (no one would read its result, and the pool's queue would keep
+    it waiting for ever)."""
+    if _SWEEP_STOPPED is not None and _SWEEP_STOPPED.is_set():
+        return None  # queued to this worker before the stop (the pool hands tasks out early)
     try:
         return run_fn(point)
     finally:  # also after a second SIGTERM's SystemExit, which the pool would catch
@@ -190,10 +197,12 @@ def _run_local(points: list[SweepPoint], workers: int, run_fn: RunFn, on_done: O
     """Each point in a spawned worker process; results handled as they complete. A stop
     (SIGINT, SIGTERM) reaches every worker as SIGTERM and waits for their checkpoints."""
     context = multiprocessing.get_context("spawn")
+    stopped = context.Event()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=_die_with_parent)
+                               initializer=_init_worker, initargs=(stopped,))
 
     def forward() -> None:
+        stopped.set()  # a point already handed to a worker must not start after the stop
         for proc in list(getattr(pool, "_processes", {}).values()):
             with contextlib.suppress(ProcessLookupError):
                 os.kill(proc.pid, signal.SIGTERM)
