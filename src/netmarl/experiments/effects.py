@@ -10,7 +10,8 @@ For every (scenario, lever, algorithm) the table gives the mean over seeds of th
 the sampled-action evaluation (CACC), the training entropy at the end and, for ImagComm, the
 variance of the imagination target over the first and the last episodes (``imag_target_var``;
 a fall by orders of magnitude to near zero means the target collapsed). Every number is read
-from the runs' ``eval/summary.json`` and ``train.csv``.
+from the runs' ``eval/summary.json`` and ``train.csv``, and only from evaluated runs: a run still
+training, or stopped before its budget, is counted as "not evaluated" beside the seeds' scores.
 """
 
 from __future__ import annotations
@@ -53,11 +54,15 @@ class Variant:
         return (sum(int(s.get("collisions", 0)) for s in done),
                 sum(int(s.get("episodes", 0)) for s in done))
 
+    @property
+    def evaluated(self) -> list[Run]:
+        return [r for r in self.runs if r.summary]
+
     def episode_mean(self, column: str, first: bool = False) -> float | None:
-        """Mean over seeds of a train.csv column over the last :data:`END_ROWS` episodes (the
-        first ones with ``first=True``)."""
+        """Mean over evaluated seeds of a train.csv column over the last :data:`END_ROWS`
+        episodes (the first ones with ``first=True``)."""
         ends = []
-        for run in self.runs:
+        for run in self.evaluated:
             col = _read_csv_columns(run.path / "train.csv").get(column)
             if col is None:
                 continue
@@ -100,7 +105,9 @@ def _target_var(v: Variant) -> str:
 
 
 def _seeds_text(v: Variant) -> str:
-    return " / ".join(f"{x:,.1f}" for x in v.values("mean_reward")) or "—"
+    text = " / ".join(f"{x:,.1f}" for x in v.values("mean_reward")) or "—"
+    pending = len(v.runs) - len(v.evaluated)
+    return text + (f" (+{pending} not evaluated)" if pending else "")
 
 
 def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str], float]
