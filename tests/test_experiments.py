@@ -447,12 +447,17 @@ def test_table_of_effects_sets_each_variant_beside_its_base(tmp_path, capsys):
     for seed, (base, var) in enumerate([(-50.0, -80.0), (-70.0, -100.0)]):
         write_run(tmp_path, "cacc_catchup", "imagcomm", seed,
                   {"mean_reward": base, "sampled_mean_reward": base - 5})
-        write_run(tmp_path, "cacc_catchup", "imagcomm__advantage_norm=false", seed,
-                  {"mean_reward": var, "collisions": 3})
+        run = write_run(tmp_path, "cacc_catchup", "imagcomm__advantage_norm=false", seed,
+                        {"mean_reward": var, "collisions": 3})
+        collided = ["True", "False", "False", "False", "False"][:5 - 5 * seed] + \
+            ["False"] * 5 * seed  # 1 of 5 training episodes on seed 0, none on seed 1
+        (run / "train.csv").write_text("episode,env_steps,train_reward,collided\n" + "".join(
+            f"{k + 1},{720 * (k + 1)},-900,{c}\n" for k, c in enumerate(collided)))
     stopped = write_run(tmp_path, "cacc_catchup", "imagcomm__advantage_norm=false", 2, {})
     (stopped / "eval" / "summary.json").unlink()  # stopped before its budget: not evaluated
-    (stopped / "train.csv").write_text("episode,env_steps,train_reward,entropy\n" +
-                                       "".join(f"{k},{720 * k},-900,1.3\n" for k in range(1, 9)))
+    (stopped / "train.csv").write_text("episode,env_steps,train_reward,entropy,collided\n" +
+                                       "".join(f"{k},{720 * k},-900,1.3,True\n"
+                                               for k in range(1, 9)))
     (tmp_path / "cacc_catchup" / "ovm_3" / "seed0" / "eval").mkdir(parents=True)
     (tmp_path / "cacc_catchup" / "ovm_3" / "seed0" / "eval" / "summary.json").write_text(
         json.dumps({"scenario": "cacc_catchup", "algo": "ovm_3", "seed": 0,
@@ -463,9 +468,9 @@ def test_table_of_effects_sets_each_variant_beside_its_base(tmp_path, capsys):
     assert controllers == {("cacc_catchup", "ovm_3"): -78.24}
     assert main(["effects", str(tmp_path), "--out", str(tmp_path / "e.md")]) == 0
     text = (tmp_path / "e.md").read_text()
-    assert "| **base** | imagcomm | -60.00 | -50.0 / -70.0 | — | 0 / 100 | -65.00 |" in text
+    assert "| **base** | imagcomm | -60.00 | -50.0 / -70.0 | — | 0 / 100 | -65.00 | — |" in text
     assert ("| advantage_norm=false | imagcomm | -90.00 | -80.0 / -100.0 (+1 not evaluated) | "
-            "-30.00 | 6 / 100 |") in text
+            "-30.00 | 6 / 100 | — | 10 % | — |") in text  # the stopped run's 100 % left out
     assert "`ovm_3` -78.24" in text
     variant = next(v for v in variants if v.lever)
     assert len(variant.runs) == 3 and variant.episode_mean("entropy") is None  # only seed 2 has it

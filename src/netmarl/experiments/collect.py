@@ -114,8 +114,19 @@ def find_runs(root: str | Path) -> list[Run]:
     return sorted(runs, key=lambda r: (r.scenario, r.method, r.seed))
 
 
+#: how a CSV's boolean cells (train.csv's ``collided``) read as numbers
+_BOOLS = {"True": 1.0, "False": 0.0}
+
+
+def _number(text: str | None) -> float:
+    if text in ("", None):
+        return np.nan
+    return _BOOLS[text] if text in _BOOLS else float(text)
+
+
 def _read_csv_columns(path: Path) -> dict[str, np.ndarray]:
-    """A numeric CSV as column arrays (empty cells become NaN); {} if missing."""
+    """A numeric CSV as column arrays (empty cells become NaN, True / False 1 / 0); {} if
+    missing."""
     try:
         with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))
@@ -126,8 +137,7 @@ def _read_csv_columns(path: Path) -> dict[str, np.ndarray]:
     out = {}
     for key in rows[0]:
         try:
-            out[key] = np.array([float(r[key]) if r[key] not in ("", None) else np.nan
-                                 for r in rows])
+            out[key] = np.array([_number(r[key]) for r in rows])
         except ValueError:
             continue  # a text column
     return out

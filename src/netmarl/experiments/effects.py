@@ -7,7 +7,9 @@ Controllers evaluated into the same root (``ovm_3``, ``greedy``) are the referen
 
 For every (scenario, lever, algorithm) the table gives the mean over seeds of the greedy
 (arg-max) evaluation, its difference from the base of the same algorithm, the collided episodes,
-the sampled-action evaluation (CACC), the training entropy at the end and, for ImagComm, the
+the sampled-action evaluation (CACC), the share of training episodes that collided and the
+training entropy at the end (CACC: a policy whose sampled episodes stopped colliding but whose
+arg-max still collides is not yet sharp), and, for ImagComm, the
 variance of the imagination target over the first and the last episodes (``imag_target_var``;
 a fall by orders of magnitude to near zero means the target collapsed). Every number is read
 from the runs' ``eval/summary.json`` and ``train.csv``, and only from evaluated runs: a run still
@@ -99,6 +101,10 @@ def _sci(x: float | None) -> str:
     return "—" if x is None else f"{x:.1e}"
 
 
+def _share(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.0f} %"
+
+
 def _target_var(v: Variant) -> str:
     start, end = v.episode_mean("imag_target_var", first=True), v.episode_mean("imag_target_var")
     return "—" if end is None else f"{_sci(start)} → {_sci(end)}"
@@ -122,8 +128,9 @@ def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str],
         if refs:
             lines += [f"Controllers on the same episodes: {refs}.", ""]
         lines += ["| lever | algo | greedy, mean over seeds | per seed | Δ vs base | collided | "
-                  "sampled | entropy at end | target var, start → end | steps |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "sampled | collided in training, end | entropy at end | "
+                  "target var, start → end | steps |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
         for v in (v for v in variants if v.scenario == scenario):
             mean, ref = v.mean("mean_reward"), base.get((v.scenario, v.algo))
             delta = "—" if v.lever == "" or mean is None or ref is None else \
@@ -133,6 +140,7 @@ def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str],
             lines.append(
                 f"| {v.lever or '**base**'} | {v.algo} | {_num(mean)} | {_seeds_text(v)} | "
                 f"{delta} | {hit} / {total} | {_num(v.mean('sampled_mean_reward'))} | "
+                f"{_share(v.episode_mean('collided'))} | "
                 f"{_num(v.episode_mean('entropy'), 3)} | {_target_var(v)} | "
                 f"{_num(steps, 0)} |")
     return "\n".join(lines).lstrip("\n") + "\n"
