@@ -41,10 +41,15 @@ class Variant:
     lever: str  # "" for the base, else "key=value[__key=value]"
     runs: list[Run] = field(default_factory=list)
 
+    @property
+    def evaluated(self) -> list[Run]:
+        """The seeds with an evaluation (``eval/summary.json``)."""
+        return [r for r in self.runs if r.summary]
+
     def values(self, key: str) -> np.ndarray:
         """``summary[key]`` of every evaluated seed."""
-        return np.array([float(r.summary[key]) for r in self.runs
-                         if r.summary and r.summary.get(key) is not None])
+        return np.array([float(r.summary[key]) for r in self.evaluated
+                         if r.summary.get(key) is not None])
 
     def mean(self, key: str) -> float | None:
         v = self.values(key)
@@ -52,13 +57,9 @@ class Variant:
 
     def collisions(self) -> tuple[int, int]:
         """(collided, evaluated) episodes over every seed."""
-        done = [r.summary for r in self.runs if r.summary]
+        done = [r.summary for r in self.evaluated]
         return (sum(int(s.get("collisions", 0)) for s in done),
                 sum(int(s.get("episodes", 0)) for s in done))
-
-    @property
-    def evaluated(self) -> list[Run]:
-        return [r for r in self.runs if r.summary]
 
     def episode_mean(self, column: str, first: bool = False) -> float | None:
         """Mean over evaluated seeds of a train.csv column over the last :data:`END_ROWS`
