@@ -190,3 +190,57 @@ def test_state_round_trip_continues_the_same_trajectory():
         expected, got = env.step(a), restored.step(a)
         for x, y in zip(expected[:3], got[:3]):
             np.testing.assert_array_equal(x, y)
+
+
+def test_action_gains_of_a_mixed_action_are_the_expected_gains():
+    from netmarl.envs.cacc import action_gains
+
+    env = make("cacc_catchup", num_envs=1)
+    p = np.tile([0.1, 0.2, 0.3, 0.4], (1, 8, 1))
+    # levels (0,0), (.5,0), (0,.5), (.5,.5): alpha = .5 (.2 + .4), beta = .5 (.3 + .4)
+    np.testing.assert_allclose(action_gains(p, env.spec, 1), np.tile([0.3, 0.35], (1, 8, 1)))
+    np.testing.assert_array_equal(action_gains(np.full((1, 8), 2), env.spec, 1)[0, 0], [0, 0.5])
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_mixed_actions_step_as_their_expected_gains(backend):
+    """A one-hot mixed action is the integer action; a mixed one moves every vehicle by the
+    probability-weighted mean of the four levels' accelerations (none clipped here)."""
+    import torch
+
+    def as_input(x):
+        return torch.from_numpy(x) if backend == "torch" else x
+
+    env = make("cacc_catchup", num_envs=1, backend=backend, dtype="float64")
+    env.reset(seed=12)
+    for _ in range(50):  # still catching up: accelerations up to 2.2 m/s^2, none at a limit
+        env.step(as_input(np.full((1, 8), 3)))
+    start = env.state_dict()
+
+    def accel_after(actions):
+        env.load_state_dict(start)
+        env.step(as_input(actions))
+        return env.metrics()["accel"][0]  # [N]
+
+    pure = np.stack([accel_after(np.full((1, 8), a)) for a in range(4)])  # [4, N]
+    assert np.abs(pure).max() < 2.5  # within the limits: the step is linear in the gains
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 4, size=(1, 8))
+    np.testing.assert_array_equal(accel_after(np.eye(4)[actions]), accel_after(actions))
+    p = rng.dirichlet(np.ones(4), size=(1, 8))  # [1, N, 4]
+    np.testing.assert_allclose(accel_after(p), (p[0].T * pure).sum(axis=0), rtol=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_bad_mixed_actions_are_refused(backend):
+    import torch
+
+    env = make("cacc_catchup", backend=backend)
+    env.reset(seed=3)
+    as_input = torch.from_numpy if backend == "torch" else np.asarray
+    with pytest.raises(ValueError, match="probability distribution"):
+        env.step(as_input(np.full((1, 8, 4), 0.3)))
+    with pytest.raises(ValueError, match="probability distribution"):
+        env.step(as_input(np.tile([1.5, -0.5, 0.0, 0.0], (1, 8, 1))))
+    with pytest.raises(ValueError, match=r"mixed action must be floats of shape \(num_envs=1"):
+        env.step(as_input(np.full((1, 8, 3), 1 / 3)))

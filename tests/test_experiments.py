@@ -446,7 +446,8 @@ def test_table_of_effects_sets_each_variant_beside_its_base(tmp_path, capsys):
 
     for seed, (base, var) in enumerate([(-50.0, -80.0), (-70.0, -100.0)]):
         write_run(tmp_path, "cacc_catchup", "imagcomm", seed,
-                  {"mean_reward": base, "sampled_mean_reward": base - 5})
+                  {"mean_reward": base, "sampled_mean_reward": base - 5,
+                   "mixed_mean_reward": base + 5})
         run = write_run(tmp_path, "cacc_catchup", "imagcomm__advantage_norm=false", seed,
                         {"mean_reward": var, "collisions": 3})
         collided = ["True", "False", "False", "False", "False"][:5 - 5 * seed] + \
@@ -468,9 +469,10 @@ def test_table_of_effects_sets_each_variant_beside_its_base(tmp_path, capsys):
     assert controllers == {("cacc_catchup", "ovm_3"): -78.24}
     assert main(["effects", str(tmp_path), "--out", str(tmp_path / "e.md")]) == 0
     text = (tmp_path / "e.md").read_text()
-    assert "| **base** | imagcomm | -60.00 | -50.0 / -70.0 | — | 0 / 100 | -65.00 | — |" in text
+    assert ("| **base** | imagcomm | -60.00 | -50.0 / -70.0 | — | 0 / 100 | -65.00 | -55.00 "
+            "| — |") in text
     assert ("| advantage_norm=false | imagcomm | -90.00 | -80.0 / -100.0 (+1 not evaluated) | "
-            "-30.00 | 6 / 100 | — | 10 % | — |") in text  # the stopped run's 100 % left out
+            "-30.00 | 6 / 100 | — | — | 10 % | — |") in text  # the stopped run's 100 % left out
     assert "`ovm_3` -78.24" in text
     variant = next(v for v in variants if v.lever)
     assert len(variant.runs) == 3 and variant.episode_mean("entropy") is None  # only seed 2 has it

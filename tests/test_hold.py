@@ -69,3 +69,4 @@ def test_training_and_evaluation_count_control_steps(tmp_path):
     episodes = list(csv.DictReader(open(run / "eval" / "episodes.csv")))
     assert {int(e["steps"]) for e in episodes} <= {60 * k for k in range(1, 11)}
     assert "sampled_mean_reward" in summary and 0 <= summary["sampled_collisions"] <= 2
+    assert "mixed_mean_reward" in summary and 0 <= summary["mixed_collisions"] <= 2

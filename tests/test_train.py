@@ -153,6 +153,22 @@ def test_play_samples_when_asked_and_takes_the_arg_max_by_default():
     sampled = rewards(greedy=False, generator=torch.Generator().manual_seed(0))
     assert sampled == rewards(greedy=False, generator=torch.Generator().manual_seed(0))
     assert sampled != rewards()
+    mixed = rewards(mixed=True)  # deterministic, and neither of the others
+    assert mixed == rewards(mixed=True) and mixed != rewards() and mixed != sampled
+
+
+def test_a_mixed_policy_controller_acts_with_its_distribution():
+    from netmarl.algos import build_policy
+    from netmarl.envs import make
+    from netmarl.rollout import PolicyController
+
+    env = make("cacc_catchup", num_envs=3)
+    policy = build_policy("neurcomm", env.spec, env.graph, seed=1).eval()
+    obs = env.reset(seed=[1, 2, 3])
+    mixed = PolicyController(policy, env.spec, 3, greedy=False, mixed=True).act(obs)
+    greedy = PolicyController(policy, env.spec, 3, greedy=True).act(obs)
+    assert mixed.shape == (3, 8, 4) and np.allclose(mixed.sum(axis=-1), 1.0)
+    np.testing.assert_array_equal(mixed.argmax(axis=-1), greedy)
 
 
 @pytest.fixture

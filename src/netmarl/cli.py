@@ -134,7 +134,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     extra = "".join(f", {k} {summary[k]:.2f}" for k in
                     ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
     if "sampled_mean_reward" in summary:
-        extra += f" (sampled actions: {summary['sampled_mean_reward']:.2f})"
+        extra += f" (sampled actions: {summary['sampled_mean_reward']:.2f}"
+        if "mixed_mean_reward" in summary:
+            extra += f", mixed: {summary['mixed_mean_reward']:.2f}"
+        extra += ")"
     where = (f" of {summary['checkpoint']} (step {summary['trained_steps']:,})"
              if "checkpoint" in summary else "")
     if args.controller:

@@ -9,8 +9,9 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 * ``episodes.csv``: one row per episode (seed, steps, mean and std of the global reward per step,
   collision flag);
 * ``summary.json``: mean and std over episodes of the per-step global reward (Table 1's R-bar),
-  and for ATSC the time-averaged queue, speed and intersection delay and the mean trip delay
-  (Table 2);
+  for CACC also the same policy's sampled and mixed read-outs on the same seeds
+  (``sampled_*``, ``mixed_*``), and for ATSC the time-averaged queue, speed and intersection
+  delay and the mean trip delay (Table 2);
 * CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step; ATSC
   ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip); columns in
   docs/environments.md, "CACC: recorded metrics" and "ATSC: recorded metrics".
@@ -169,27 +170,29 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
             "trained_steps": trained_steps, "checkpoint": source.name,
             "decision_interval": cfg.decision_interval}
-    if platoon:  # the same policy with sampled actions (torch seed 0), beside the arg-max
-        sampled, _, _ = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs, False,
-                             torch.Generator().manual_seed(0), greedy=False,
-                             decision_interval=cfg.decision_interval)
-        means = np.array([r.mean_reward for r in sampled])
-        meta.update(sampled_mean_reward=float(means.mean()),
-                    sampled_std_reward=float(means.std()),
-                    sampled_collisions=int(sum(r.collided for r in sampled)))
+    if platoon:  # the same policy sampled (torch seed 0) and mixed, beside the arg-max
+        for name, how in (("sampled", {"greedy": False}), ("mixed", {"mixed": True})):
+            other, _, _ = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs, False,
+                               torch.Generator().manual_seed(0),
+                               decision_interval=cfg.decision_interval, **how)
+            means = np.array([r.mean_reward for r in other])
+            meta.update({f"{name}_mean_reward": float(means.mean()),
+                         f"{name}_std_reward": float(means.std()),
+                         f"{name}_collisions": int(sum(r.collided for r in other))})
     return write_evaluation(run.eval_dir, meta, cfg.env, results, traffic, trips,
                             platoon and record, time.perf_counter() - t0)
 
 
 def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],
          num_envs: int | None, record: bool, generator: torch.Generator | None = None,
-         greedy: bool | None = None, decision_interval: int = 1
+         greedy: bool | None = None, decision_interval: int = 1, mixed: bool = False
          ) -> tuple[list[EpisodeResult], list[dict[str, Any]], list[dict[str, Any]]]:
     """Episodes of ``actor`` (a policy, a controller or a factory ``env -> controller``) on
     ``seeds``, chunked over ``num_envs`` copies; returns results and ATSC traffic / trip rows.
 
     ``greedy``: arg-max actions (True) or sampled (False); default the reference's choice,
-    arg-max for CACC and sampled for ATSC (docs/algorithms.md, "Evaluation").
+    arg-max for CACC and sampled for ATSC (docs/algorithms.md, "Evaluation"). ``mixed``: a
+    policy acts with its whole distribution as a mixed action (CACC's expected OVM gains).
     ``decision_interval``: hold every action that many control steps, as the policy was
     trained (:mod:`netmarl.envs.hold`); recorded series then have one frame per decision.
     """
@@ -213,7 +216,8 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
             n_real = len(chunk)
             chunk += [chunk[-1]] * (B - n_real)  # pad the last chunk, drop the extras
             res = run_episodes(actor, env, chunk, greedy=greedy, generator=generator,
-                               record=_cacc_frame if (platoon and record) else None)
+                               record=_cacc_frame if (platoon and record) else None,
+                               mixed=mixed)
             results += res[:n_real]
             if not platoon and record:
                 recs = env.pop_records()

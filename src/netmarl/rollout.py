@@ -50,11 +50,17 @@ class Controller(Protocol):
 
 class PolicyController:
     """A trained policy behind the :class:`Controller` interface: keeps each copy's LSTM state
-    and fingerprints, and restarts them where an episode ends."""
+    and fingerprints, and restarts them where an episode ends.
+
+    Acts with the arg-max (``greedy``), a sampled action, or (``mixed``) the policy's whole
+    distribution ``[B, N, A]`` as a mixed action, for an env that applies its expected effect
+    (CACC: :func:`netmarl.envs.cacc.action_gains`); deterministic like the arg-max.
+    """
 
     def __init__(self, policy: NetworkedPolicy, spec: EnvSpec, num_envs: int, greedy: bool,
-                 generator: torch.Generator | None = None):
-        self.policy, self.greedy, self.generator = policy, greedy, generator
+                 generator: torch.Generator | None = None, mixed: bool = False):
+        self.policy, self.greedy, self.generator = policy, greedy or mixed, generator
+        self.mixed = mixed
         self.device = policy.ctx.device
         self.uniform = uniform_fingerprints(spec, num_envs).to(self.device)  # [B, N, A]
         self.reset()
@@ -66,15 +72,16 @@ class PolicyController:
         self.first = torch.ones(B, dtype=torch.bool, device=self.device)
 
     def act(self, obs: Any) -> Any:
-        """Actions ``[B, N]`` for ``obs [B, N, S]`` (numpy in, numpy out; tensors in, tensors
-        out, for a torch-native env)."""
+        """Actions ``[B, N]`` (mixed: ``[B, N, A]``) for ``obs [B, N, S]`` (numpy in, numpy
+        out; tensors in, tensors out, for a torch-native env)."""
         tensors = isinstance(obs, torch.Tensor)
         x = obs if tensors else torch.from_numpy(obs)
         out = self.policy.act(x.to(self.device), self.fp, self.first, self.state,
                               self.generator, greedy=self.greedy)
         self.state, self.fp = out.state, out.probs
         self.first = torch.zeros_like(self.first)
-        return out.actions if tensors else out.actions.cpu().numpy()
+        actions = out.probs if self.mixed else out.actions  # [B, N, A] or [B, N]
+        return actions if tensors else actions.cpu().numpy()
 
     def episodes_ended(self, done: Any) -> None:
         """Copies in ``done [B]`` start new episodes at the next step."""
@@ -85,12 +92,13 @@ class PolicyController:
 
 def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Sequence[int],
                  greedy: bool = True, generator: torch.Generator | None = None,
-                 record: Callable[[BatchedEnv], dict[str, np.ndarray]] | None = None
-                 ) -> list[EpisodeResult]:
+                 record: Callable[[BatchedEnv], dict[str, np.ndarray]] | None = None,
+                 mixed: bool = False) -> list[EpisodeResult]:
     """Run one episode per copy with the given seeds (``len(seeds) == env.num_envs``).
 
     ``actor`` is a trained policy (arg-max actions if ``greedy``, else sampled with
-    ``generator``) or a :class:`Controller`. Copies that finish early keep being stepped
+    ``generator``; its distribution as a mixed action if ``mixed``, see
+    :class:`PolicyController`) or a :class:`Controller`. Copies that finish early keep being stepped
     (auto-reset) but only their first episode is kept. ``record(env)``, if given, is called at
     the start and after every step and its arrays (each ``[B, ...]``) are stacked per copy into
     ``EpisodeResult.series``.
@@ -99,7 +107,7 @@ def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Se
     if len(seeds) != B:
         raise ValueError(f"run_episodes needs {B} seeds, got {len(seeds)}")
     if isinstance(actor, NetworkedPolicy):
-        actor = PolicyController(actor, env.spec, B, greedy, generator)
+        actor = PolicyController(actor, env.spec, B, greedy, generator, mixed)
     actor.reset()
     obs = env.reset(seed=list(seeds))
     rewards: list[np.ndarray] = []

@@ -33,12 +33,39 @@ from netmarl.config import StrictModel, build
 from netmarl.envs.base import BatchedEnv, EnvSpec, check_actions, ensure_steppable, resolve_seeds
 from netmarl.graph import AgentGraph
 
-__all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed"]
+__all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed",
+           "action_gains"]
 
 #: (alpha, beta) of the OVM controller for actions 0..3 (docs/environments.md, "CACC: dynamics").
 ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
 
 N_FEATURES = 5
+
+#: how far a mixed action's probabilities may stray from a distribution (float32 softmax rounding)
+MIXED_TOLERANCE = 1e-4
+
+
+def action_gains(actions: Any, spec: EnvSpec, num_envs: int) -> np.ndarray:
+    """The (alpha, beta) gains ``[B, N, 2]`` that a joint action applies.
+
+    ``actions`` is either ``[B, N]`` integers in ``0..3`` (one level of :data:`ACTION_GAINS`
+    each) or a *mixed action* ``[B, N, 4]``: per follower a probability over the four levels,
+    which applies their expected gains ``p @ ACTION_GAINS``. The OVM acceleration is linear in
+    the gains, so before the acceleration limits a mixed action gives exactly the expected
+    acceleration of sampling from ``p`` (docs/algorithms.md, "Evaluation": the mixed read-out).
+    """
+    arr = np.asarray(actions)
+    if arr.ndim == 3:
+        levels = len(ACTION_GAINS)
+        if arr.shape != (num_envs, spec.n_agents, levels) or arr.dtype.kind != "f":
+            raise ValueError(f"a mixed action must be floats of shape (num_envs={num_envs}, "
+                             f"n_agents={spec.n_agents}, {levels}), got {arr.dtype} {arr.shape}")
+        if not (np.all(np.isfinite(arr)) and arr.min() >= -MIXED_TOLERANCE
+                and np.abs(arr.sum(axis=-1) - 1.0).max() <= MIXED_TOLERANCE):
+            raise ValueError("a mixed action must hold one probability distribution over the "
+                             f"{levels} levels per follower (non-negative, summing to 1)")
+        return arr.astype(np.float64) @ ACTION_GAINS
+    return ACTION_GAINS[check_actions(arr, spec, num_envs)]
 
 
 class CACCConfig(StrictModel):
@@ -211,16 +238,17 @@ class CACCEnv(BatchedEnv):
         """Advance every platoon by one control interval.
 
         Args:
-            actions: ``[B, N]`` integers in ``0..3``.
+            actions: ``[B, N]`` integers in ``0..3``, or a mixed action ``[B, N, 4]``
+                (:func:`action_gains`).
 
         Returns:
             ``obs [B, N, 5]``, ``reward [B, N]``, ``done [B]``, ``info`` (see ``envs.base``).
         """
         ensure_steppable(self._started, self._done)
-        a = check_actions(actions, self.spec, self.num_envs)
+        gains = action_gains(actions, self.spec, self.num_envs)  # [B, N, 2]
         cfg, dt, rows = self.config, self.config.control_interval, self._rows
         h, v = self._h, self._v
-        alpha, beta = ACTION_GAINS[a, 0], ACTION_GAINS[a, 1]  # [B, N] each
+        alpha, beta = gains[..., 0], gains[..., 1]  # [B, N] each
         v_pred, v_ovm = self._current  # of the current state, from the last _observe
         u_des = alpha * (v_ovm - v) + beta * (v_pred - v)
         v_new = _clip(v + _clip(u_des, cfg.accel_min, cfg.accel_max) * dt, 0.0, cfg.speed_max)

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from netmarl.envs.base import BatchedEnv, EnvStateError, resolve_seeds
-from netmarl.envs.cacc import ACTION_GAINS, CACCConfig, CACCEnv
+from netmarl.envs.cacc import ACTION_GAINS, MIXED_TOLERANCE, CACCConfig, CACCEnv
 
 __all__ = ["TorchCACCEnv"]
 
@@ -109,7 +109,8 @@ class TorchCACCEnv(BatchedEnv):
 
     def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
                                           dict[str, Any]]:
-        """Advance every platoon one control interval; ``actions [B, N]`` in ``0..3``.
+        """Advance every platoon one control interval; ``actions [B, N]`` in ``0..3``, or a
+        mixed action ``[B, N, 4]`` (:func:`netmarl.envs.cacc.action_gains`).
 
         Returns ``obs [B, N, 5]``, ``reward [B, N]`` (float32), ``done [B]`` and ``info`` as
         :meth:`CACCEnv.step`, all tensors on the device except ``episode_seed`` (numpy).
@@ -119,13 +120,10 @@ class TorchCACCEnv(BatchedEnv):
         if bool(self._done.any()):
             b = int(torch.nonzero(self._done)[0])
             raise EnvStateError(f"copy {b} is done; call reset() before stepping it again")
-        a = torch.as_tensor(actions, device=self.device)
-        if a.shape != (self.num_envs, self.config.n_vehicles) or bool(((a < 0) | (a > 3)).any()):
-            raise ValueError(f"actions must be integers 0..3 of shape (num_envs={self.num_envs}, "
-                             f"n_agents={self.config.n_vehicles})")
+        gains = self._action_gains(torch.as_tensor(actions, device=self.device))  # [B, N, 2]
         cfg, dt = self.config, self.config.control_interval
         h, v = self._h, self._v
-        alpha, beta = self._gains[a.long(), 0], self._gains[a.long(), 1]  # [B, N]
+        alpha, beta = gains[..., 0], gains[..., 1]  # [B, N]
         v_pred, v_ovm = self._current
         u_des = alpha * (v_ovm - v) + beta * (v_pred - v)
         v_new = (v + u_des.clamp(cfg.accel_min, cfg.accel_max) * dt).clamp(0.0, cfg.speed_max)
@@ -152,6 +150,25 @@ class TorchCACCEnv(BatchedEnv):
                 self._start(rows, self._seeds[rows] + self.num_envs)
                 obs = torch.where(done[:, None, None], self._observe(), obs)
         return obs, reward.to(torch.float32), done, info
+
+    def _action_gains(self, a: torch.Tensor) -> torch.Tensor:
+        """(alpha, beta) ``[B, N, 2]`` of integer actions ``[B, N]`` or a mixed ``[B, N, 4]``."""
+        shape = (self.num_envs, self.config.n_vehicles)
+        if a.ndim == 3:
+            levels = len(ACTION_GAINS)
+            if a.shape != (*shape, levels) or not a.is_floating_point():
+                raise ValueError(f"a mixed action must be floats of shape (num_envs={shape[0]}, "
+                                 f"n_agents={shape[1]}, {levels}), got {a.dtype} "
+                                 f"{tuple(a.shape)}")
+            if not (bool(torch.isfinite(a).all()) and float(a.min()) >= -MIXED_TOLERANCE
+                    and float((a.sum(dim=-1) - 1.0).abs().max()) <= MIXED_TOLERANCE):
+                raise ValueError("a mixed action must hold one probability distribution over "
+                                 f"the {levels} levels per follower (non-negative, summing to 1)")
+            return a.to(self.dtype) @ self._gains
+        if a.shape != shape or bool(((a < 0) | (a > 3)).any()):
+            raise ValueError(f"actions must be integers 0..3 of shape (num_envs={shape[0]}, "
+                             f"n_agents={shape[1]})")
+        return self._gains[a.long()]
 
     def _reward(self) -> torch.Tensor:
         cfg = self.config

@@ -40,7 +40,8 @@ __all__ = ["Run", "find_runs", "collect_tables", "export_tables", "load_tables",
 
 TABLE_NAMES = ("runs", "curves", "atsc_traffic", "cacc_episode")
 SUMMARY_METRICS = ("mean_reward", "std_reward", "collisions", "sampled_mean_reward",
-                   "sampled_collisions", "avg_queue_length",
+                   "sampled_collisions", "mixed_mean_reward", "mixed_collisions",
+                   "avg_queue_length",
                    "avg_speed_mps", "avg_intersection_delay_s", "trip_delay_s",
                    "trip_duration_s", "finished_trips")
 CURVE_WINDOW = 100      # episodes (paper sec. 5.2; docs/algorithms.md, "Learning curves")

@@ -7,7 +7,7 @@ Controllers evaluated into the same root (``ovm_3``, ``greedy``) are the referen
 
 For every (scenario, lever, algorithm) the table gives the mean over seeds of the greedy
 (arg-max) evaluation, its difference from the base of the same algorithm, the collided episodes,
-the sampled-action evaluation (CACC), the share of training episodes that collided and the
+the sampled-action and mixed read-out evaluations (CACC), the share of training episodes that collided and the
 training entropy at the end (CACC: a policy whose sampled episodes stopped colliding but whose
 arg-max still collides is not yet sharp), and, for ImagComm, the
 variance of the imagination target over the first and the last episodes (``imag_target_var``;
@@ -129,9 +129,9 @@ def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str],
         if refs:
             lines += [f"Controllers on the same episodes: {refs}.", ""]
         lines += ["| lever | algo | greedy, mean over seeds | per seed | Δ vs base | collided | "
-                  "sampled | collided in training, end | entropy at end | "
+                  "sampled | mixed | collided in training, end | entropy at end | "
                   "target var, start → end | steps |",
-                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+                  "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for v in (v for v in variants if v.scenario == scenario):
             mean, ref = v.mean("mean_reward"), base.get((v.scenario, v.algo))
             delta = "—" if v.lever == "" or mean is None or ref is None else \
@@ -141,6 +141,7 @@ def effects_markdown(variants: list[Variant], controllers: dict[tuple[str, str],
             lines.append(
                 f"| {v.lever or '**base**'} | {v.algo} | {_num(mean)} | {_seeds_text(v)} | "
                 f"{delta} | {hit} / {total} | {_num(v.mean('sampled_mean_reward'))} | "
+                f"{_num(v.mean('mixed_mean_reward'))} | "
                 f"{_share(v.episode_mean('collided'))} | "
                 f"{_num(v.episode_mean('entropy'), 3)} | {_target_var(v)} | "
                 f"{_num(steps, 0)} |")

@@ -71,6 +71,8 @@ PAPER_METHODS = ("imagcomm", "neurcomm", "commnet", "dial", "ia2c")
 TABLE2_METRICS = {"avg_queue_length": "avg queue length [veh]",
                   "avg_speed_mps": "avg vehicle speed [m/s]", "trip_delay_s": "trip delay [s]"}
 DASH = "—"
+#: the CACC evaluation's read-outs beside the arg-max (netmarl.evaluate), as columns are headed
+READOUTS = {"sampled": "sampled actions", "mixed": "mixed read-out"}
 Rows = list[dict[str, Any]]
 
 
@@ -190,9 +192,10 @@ def _table1_details(cells: dict[tuple[str, str], Rows]) -> list[str]:
     for scenario in _scenarios(cells):
         rows = []
         methods = _table1_methods(cells, scenario)
-        # the same policies with sampled actions (CACC evaluations record them), if any run has
-        sampled = any(r.get("sampled_mean_reward") is not None
-                      for m in methods for r in cells.get((scenario, m), []))
+        # the same policies' other read-outs (CACC evaluations record them), if any run has
+        readouts = [name for name in READOUTS if any(
+            r.get(f"{name}_mean_reward") is not None
+            for m in methods for r in cells.get((scenario, m), []))]
         for m in methods:
             cell = Cell(cells.get((scenario, m), []), "mean_reward")
             paper = PAPER_TABLE1.get(scenario, {}).get(m)
@@ -201,22 +204,22 @@ def _table1_details(cells: dict[tuple[str, str], Rows]) -> list[str]:
                    str(cell.episodes) if cell.episodes else DASH,
                    f"{cell.collisions[0]} / {cell.collisions[1]}" if cell.collisions
                    else DASH, _num(paper), _diff_text(cell, paper)]
-            if sampled:
-                row.append(_sampled_text(cells.get((scenario, m), [])))
+            row += [_readout_text(cells.get((scenario, m), []), name) for name in readouts]
             rows.append(row)
         if rows:
-            cols = header + (["sampled actions: IQM [95% CI] (collided)"] if sampled else [])
+            cols = header + [f"{READOUTS[name]}: IQM [95% CI] (collided)" for name in readouts]
             lines += ["", f"#### {_title(scenario)}", ""] + _table(cols, rows)
     return lines
 
 
-def _sampled_text(runs: Rows) -> str:
-    """IQM and CI of the sampled-action evaluations, and their collided episodes."""
-    cell = Cell(runs, "sampled_mean_reward")
+def _readout_text(runs: Rows, name: str) -> str:
+    """IQM and CI of one other read-out's evaluations (``sampled``, ``mixed``), and their
+    collided episodes."""
+    cell = Cell(runs, f"{name}_mean_reward")
     if cell.agg is None:
         return DASH
-    hits = sum(int(r["sampled_collisions"]) for r in cell.runs
-               if r.get("sampled_collisions") is not None)
+    hits = sum(int(r[f"{name}_collisions"]) for r in cell.runs
+               if r.get(f"{name}_collisions") is not None)
     total = sum(int(r["episodes"]) for r in cell.runs if r.get("episodes") is not None)
     return f"{_iqm_text(cell)} ({hits} / {total})"
 

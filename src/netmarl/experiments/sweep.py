@@ -44,7 +44,8 @@ __all__ = ["SweepSpec", "SweepPoint", "load_spec", "check_spec", "expand", "poin
 LABEL_SEP = "__"
 #: the summary.json keys copied into sweep_results.csv (traffic metrics only for ATSC)
 SUMMARY_KEYS = ("mean_reward", "std_reward", "collisions", "episodes", "sampled_mean_reward",
-                "sampled_collisions", "avg_queue_length",
+                "sampled_collisions", "mixed_mean_reward", "mixed_collisions",
+                "avg_queue_length",
                 "avg_speed_mps", "avg_intersection_delay_s", "trip_delay_s", "trip_duration_s")
 #: columns of sweep_results.csv before the grid columns and after them
 RESULT_FIELDS = ("scenario", "algo", "label", "seed")
