@@ -40,13 +40,13 @@ def cell(rows: list[dict[str, str]], scenario: str, method: str, key: str = "mea
          ) -> str:
     """``IQM [CI] (n seeds, collided / evaluated episodes, seeds with at least 90 % of their
     episodes free of collision)`` of one method, or a dash; ``key``
-    is ``mean_reward`` (greedy) or ``sampled_mean_reward``."""
+    is ``mean_reward`` (greedy), ``sampled_mean_reward`` or ``mixed_mean_reward``."""
     picked = [r for r in rows if r["scenario"] == scenario and r["method"] == method
               and r.get(key) not in (None, "")]
     if not picked:
         return "—"
     agg = aggregate(np.array([float(r[key]) for r in picked]))
-    hit_key = "collisions" if key == "mean_reward" else "sampled_collisions"
+    hit_key = key.replace("mean_reward", "collisions")
     hits = sum(int(float(r[hit_key])) for r in picked if r.get(hit_key))
     episodes = sum(int(float(r["episodes"])) for r in picked)
     seeds = f"{len(picked)} seed" + ("s" if len(picked) > 1 else "")
@@ -57,7 +57,8 @@ def cell(rows: list[dict[str, str]], scenario: str, method: str, key: str = "mea
 
 
 LEGEND = ("Each cell: IQM over training seeds [95 % bootstrap CI] of the mean reward per step on "
-          "the 50 held-out episodes (greedy unless the column says sampled); the seeds; the "
+          "the 50 held-out episodes (greedy unless the column says sampled or mixed); the seeds; "
+          "the "
           "episodes that ended in a collision; *clean*: seeds with at least 90 % (45 of 50) of "
           "their episodes free of collision.")
 
@@ -68,19 +69,21 @@ def main() -> None:
     tuned = tables["tuned preset, 500k"]
     for scenario, title in SCENARIOS.items():
         print(f"\n### {title}\n")
-        cols = ["method", "paper (Table 1)", *SOURCES, "tuned preset, sampled actions"]
+        cols = ["method", "paper (Table 1)", *SOURCES, "tuned preset, sampled actions",
+                "tuned preset, mixed read-out"]
         print("| " + " | ".join(cols) + " |")
         print("|" + "---|" * len(cols))
         for m in METHODS:
             paper = PAPER_TABLE1.get(scenario, {}).get(m)
             row = [NAMES[m], f"{paper:.2f}" if paper is not None else "—"]
             row += [cell(rows, scenario, m) for rows in tables.values()]
-            row.append(cell(tuned, scenario, m, "sampled_mean_reward"))
+            row += [cell(tuned, scenario, m, "sampled_mean_reward"),
+                    cell(tuned, scenario, m, "mixed_mean_reward")]
             print("| " + " | ".join(row) + " |")
         for level in range(4):
             name = f"ovm_{level}"
             row = [f"`{name}` (constant)", "—"] + [cell(rows, scenario, name)
-                                                  for rows in tables.values()] + ["—"]
+                                                  for rows in tables.values()] + ["—", "—"]
             print("| " + " | ".join(row) + " |")
 
 
