@@ -375,6 +375,20 @@ def test_report_tables_on_a_synthetic_root(synthetic_root, tmp_path):
     assert "| 0.1.0 | 2.13.0+cpu | — | — | 1.28.0 | 8 |" in text
 
 
+def test_report_sets_the_cacc_read_outs_beside_the_arg_max(tmp_path):
+    for seed, (greedy, sampled, hits) in enumerate([(-90.0, -60.0, 2), (-70.0, -50.0, 0)]):
+        write_run(tmp_path, "cacc_catchup", "ia2c", seed, {
+            "mean_reward": greedy, "sampled_mean_reward": sampled, "sampled_collisions": hits,
+            "mixed_mean_reward": sampled + 10, "mixed_collisions": 0})
+    out = tmp_path / "report.md"
+    assert main(["report", str(tmp_path), "--out", str(out)]) == 0
+    catchup = section(out.read_text(), "#### CACC Catch-up", "####")
+    assert ("sampled actions: IQM [95% CI] (collided) | mixed read-out: IQM [95% CI] "
+            "(collided) |") in catchup
+    # two seeds: IQM = mean; sampled -55 with 2 of 100 episodes collided, mixed -45 with none
+    assert "| -55.00 [-60.00, -50.00] (2 / 100) | -45.00 [-50.00, -40.00] (0 / 100) |" in catchup
+
+
 def test_plot_and_export_on_a_synthetic_root(synthetic_root, tmp_path, capsys):
     figures = tmp_path / "figures"
     assert main(["plot", str(synthetic_root), "--out", str(figures)]) == 0
