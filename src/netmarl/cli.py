@@ -185,7 +185,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(faster at small B; about a minute of compilation first; needs a C++ "
                     "compiler)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
-    ev = sub.add_parser("evaluate", help="evaluate a trained run on held-out seeds")
+    ev = sub.add_parser(
+        "evaluate", help="evaluate a trained run on held-out seeds",
+        description="Evaluate a trained run (or a baseline controller) on held-out seeds. CACC: "
+                    "the arg-max policy (Table 1), beside the same policy sampled and its "
+                    "mixed read-out (each follower's expected OVM gains); ATSC: sampled "
+                    "actions. Writes RUN_DIR/eval/ (summary.json, episodes.csv, traffic.csv).")
     ev.add_argument("run_dir", nargs="?", help="a run folder written by `netmarl train`")
     ev.add_argument("--episodes", type=int, help="number of episodes (default 50)")
     ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
