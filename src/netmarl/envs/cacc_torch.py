@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from netmarl.envs.base import BatchedEnv, EnvStateError, resolve_seeds
-from netmarl.envs.cacc import ACTION_GAINS, MIXED_TOLERANCE, CACCConfig, CACCEnv
+from netmarl.envs.cacc import ACTION_GAINS, CACCConfig, CACCEnv, action_gains
 
 __all__ = ["TorchCACCEnv"]
 
@@ -152,19 +152,15 @@ class TorchCACCEnv(BatchedEnv):
         return obs, reward.to(torch.float32), done, info
 
     def _action_gains(self, a: torch.Tensor) -> torch.Tensor:
-        """(alpha, beta) ``[B, N, 2]`` of integer actions ``[B, N]`` or a mixed ``[B, N, 4]``."""
-        shape = (self.num_envs, self.config.n_vehicles)
+        """(alpha, beta) ``[B, N, 2]`` of integer actions ``[B, N]`` or a mixed ``[B, N, 4]``.
+
+        A mixed action (evaluation only, not the training path) is checked and mapped by the
+        numpy env's :func:`~netmarl.envs.cacc.action_gains`, on the host.
+        """
         if a.ndim == 3:
-            levels = len(ACTION_GAINS)
-            if a.shape != (*shape, levels) or not a.is_floating_point():
-                raise ValueError(f"a mixed action must be floats of shape (num_envs={shape[0]}, "
-                                 f"n_agents={shape[1]}, {levels}), got {a.dtype} "
-                                 f"{tuple(a.shape)}")
-            if not (bool(torch.isfinite(a).all()) and float(a.min()) >= -MIXED_TOLERANCE
-                    and float((a.sum(dim=-1) - 1.0).abs().max()) <= MIXED_TOLERANCE):
-                raise ValueError("a mixed action must hold one probability distribution over "
-                                 f"the {levels} levels per follower (non-negative, summing to 1)")
-            return a.to(self.dtype) @ self._gains
+            gains = action_gains(a.cpu().numpy(), self.spec, self.num_envs)
+            return torch.as_tensor(gains, dtype=self.dtype, device=self.device)
+        shape = (self.num_envs, self.config.n_vehicles)
         if a.shape != shape or bool(((a < 0) | (a > 3)).any()):
             raise ValueError(f"actions must be integers 0..3 of shape (num_envs={shape[0]}, "
                              f"n_agents={shape[1]})")

@@ -7,11 +7,11 @@ Controllers evaluated into the same root (``ovm_3``, ``greedy``) are the referen
 
 For every (scenario, lever, algorithm) the table gives the mean over seeds of the greedy
 (arg-max) evaluation, its difference from the base of the same algorithm, the collided episodes,
-the sampled-action and mixed read-out evaluations (CACC), the share of training episodes that collided and the
-training entropy at the end (CACC: a policy whose sampled episodes stopped colliding but whose
-arg-max still collides is not yet sharp), and, for ImagComm, the
-variance of the imagination target over the first and the last episodes (``imag_target_var``;
-a fall by orders of magnitude to near zero means the target collapsed). Every number is read
+the sampled-action and mixed read-out evaluations (CACC), the share of training episodes that
+collided and the training entropy at the end (CACC: a policy whose sampled episodes stopped
+colliding but whose arg-max still collides is not yet sharp), and, for ImagComm, the variance
+of the imagination target over the first and the last episodes (``imag_target_var``; a fall by
+orders of magnitude to near zero means the target collapsed). Every number is read
 from the runs' ``eval/summary.json`` and ``train.csv``, and only from evaluated runs: a run still
 training, or stopped before its budget, is counted as "not evaluated" beside the seeds' scores.
 """
