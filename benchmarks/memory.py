@@ -6,7 +6,7 @@ ATSC, the SUMO worker processes are all included) and samples, every ``--interva
 resident set size of the child and all its descendants (from ``/proc``) together with the number
 of env steps done so far (the last row of ``train.csv``). The slope of a least-squares line
 through the samples after warm-up is reported in MB per 100k env steps (and per minute); flat
-memory is a slope near zero (issue 7, item 6). ``train.csv`` gets a row per finished episode, so
+memory is a slope near zero. ``train.csv`` gets a row per finished episode, so
 ATSC runs use short episodes to get enough distinct step counts.
 
 Examples::

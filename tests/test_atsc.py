@@ -1,4 +1,4 @@
-"""ATSC Grid and Monaco (issue 4; docs/environments.md, "ATSC", "ATSC Grid", "ATSC Monaco")."""
+"""ATSC Grid and Monaco (docs/environments.md, "ATSC", "ATSC Grid", "ATSC Monaco")."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Fault injection (issue 7): kill -9, numerical faults, bad input, safe files, resources, locks.
+"""Fault injection: kill -9, numerical faults, bad input, safe files, resources, locks.
 
 Each test names the fault it injects; ``docs/reliability.md`` maps every fault to its test.
 Subprocess tests run the real ``python -m netmarl.cli`` so that a kill is a real ``SIGKILL``.

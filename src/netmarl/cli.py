@@ -81,7 +81,8 @@ def _overrides(pairs: Sequence[str]) -> dict[str, object]:
 
 
 def _plain_path(flag: str, text: str) -> Path:
-    """``text`` as a path with no ``..`` component (issue 7: no escaping a folder via ``..``).
+    """``text`` as a path with no ``..`` component (no escaping a folder via ``..``;
+    docs/reliability.md).
 
     Raises:
         ValueError: naming the flag, if ``text`` is empty or has a ``..`` component.

@@ -182,7 +182,7 @@ WRITTEN_PATH_KEYS = ("cache_dir", "work_dir")
 
 
 def _check_written_paths(env: Mapping[str, Any]) -> None:
-    """Refuse ``..`` components in the folders an environment writes into (issue 7, item 5).
+    """Refuse ``..`` components in the folders an environment writes into (docs/reliability.md).
 
     An absolute path is the user's explicit choice and is allowed; what is refused is a path that
     climbs out of where it appears to point (``runs/../../etc``).
@@ -198,7 +198,7 @@ def _check_written_paths(env: Mapping[str, Any]) -> None:
 
 
 def default_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
-    """``runs/<scenario>/<algo>/seed<k>/`` (DESIGN.md)."""
+    """``runs/<scenario>/<algo>/seed<k>/``, the layout :mod:`netmarl.runs` describes."""
     return Path(root) / config.scenario / config.algo / f"seed{config.seed}"
 
 

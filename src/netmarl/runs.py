@@ -1,6 +1,6 @@
 """Run folders: layout, lock, config, atomic checkpoints, RNG states and logs.
 
-One training run lives in ``runs/<scenario>/<algo>/seed<k>/`` (DESIGN.md, "Run folder")::
+One training run lives in ``runs/<scenario>/<algo>/seed<k>/``::
 
     config.yaml      the full resolved config (YAML, safe loader only)
     train.csv        one row per episode (CsvLog)
@@ -11,7 +11,7 @@ One training run lives in ``runs/<scenario>/<algo>/seed<k>/`` (DESIGN.md, "Run f
 
 Every failure a user can cause (unwritable folder, a path escaping the run root, a config that does
 not match the run being resumed, a corrupted checkpoint, a folder in use) is one readable line
-naming the file (issue 7, items 1, 4, 5 and 7). Nothing here keeps global state.
+naming the file (docs/reliability.md). Nothing here keeps global state.
 
 Example:
     >>> import tempfile
@@ -105,8 +105,8 @@ class LoadedCheckpoint:
 def resolve_under(root: str | Path, path: str | Path) -> Path:
     """Resolve ``path`` (relative paths against ``root``) and check that it lies under ``root``.
 
-    Symbolic links are followed, so a link pointing out of ``root`` is rejected too (issue 7,
-    item 5: no writing outside the run root through ``..``).
+    Symbolic links are followed, so a link pointing out of ``root`` is rejected too (no writing
+    outside the run root through ``..``).
 
     Args:
         root: the folder that must contain the result.
@@ -383,7 +383,7 @@ class RunDir:
 
     @classmethod
     def standard(cls, root: str | Path, scenario: str, algo: str, seed: int) -> RunDir:
-        """The DESIGN.md folder ``<root>/<scenario>/<algo>/seed<seed>``.
+        """The standard folder ``<root>/<scenario>/<algo>/seed<seed>``.
 
         Args:
             root: the runs root (e.g. ``runs``).

@@ -293,7 +293,7 @@ class Trainer:
 
         A failed batch is dropped (its steps are not counted), every copy starts its next
         episode, and the batch is collected again; after ``max_env_restarts`` consecutive
-        failures the error is raised (issue 7, item 2). Episodes cut short are not logged.
+        failures the error is raised (docs/reliability.md). Episodes cut short are not logged.
         """
         failures, failed = 0, None
         while True:

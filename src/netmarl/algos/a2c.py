@@ -327,7 +327,8 @@ class A2CLearner:
 
         Finite loss terms and a finite gradient norm can still give an infinite parameter (a huge
         learning rate overflows float32). The trainer checkpoints only after a successful
-        iteration, so raising here keeps the last checkpoint the last good one (issue 7).
+        iteration, so raising here keeps the last checkpoint the last good one
+        (docs/reliability.md, "Numerical faults").
 
         Args:
             step: env steps done, named in the message.

@@ -7,8 +7,8 @@ reference's: node ``ntk`` (1-based) sits at row ``(k-1) // n_cols`` (south to no
 grid, numbered south side (west to east), east side (south to north), north side (east to west),
 west side (north to south), which gives exactly the reference's ``np1..np20`` for 5 x 5.
 
-Demand scaled to other sizes (issue 4, beyond the reference). Each OD flow keeps the reference's
-rate; the OD sets grow with the grid:
+Demand scaled to other sizes (beyond the reference, which has only 5 x 5). Each OD flow keeps
+the reference's rate; the OD sets grow with the grid:
 
 * F1 (N->S, minor) and F3 (S->N, minor) use the interior columns ``1..n_cols-2`` (all columns when
   ``n_cols < 3``); F1 is "crossed": its i-th entry (columns east to west) pairs with its i-th exit
