@@ -99,9 +99,9 @@ def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Se
     ``actor`` is a trained policy (arg-max actions if ``greedy``, else sampled with
     ``generator``; its distribution as a mixed action if ``mixed``, see
     :class:`PolicyController`) or a :class:`Controller`. Copies that finish early keep being
-    stepped (auto-reset) but only their first episode is kept. ``record(env)``, if given, is called at
-    the start and after every step and its arrays (each ``[B, ...]``) are stacked per copy into
-    ``EpisodeResult.series``.
+    stepped (auto-reset) but only their first episode is kept. ``record(env)``, if given, is
+    called at the start and after every step and its arrays (each ``[B, ...]``) are stacked per
+    copy into ``EpisodeResult.series``.
     """
     B = env.num_envs
     if len(seeds) != B:

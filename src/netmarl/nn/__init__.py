@@ -1,8 +1,8 @@
 """Stacked per-agent layers: every agent has its own weights, all agents run in one ``bmm``.
 
 Tensors are laid out agent-first, ``[N, R, F]`` (N agents, R rows = time x copies, F features), so
-each layer is a single ``torch.baddbmm`` with no transposes (docs/algorithms.md, "Shared machinery"), through
-:func:`affine`, which can defer weight gradients over time steps (:mod:`netmarl.nn.deferred`).
+each layer is a single ``torch.baddbmm`` with no transposes (docs/algorithms.md, "Shared
+machinery"), through :func:`affine`, which can defer weight gradients over time steps (:mod:`netmarl.nn.deferred`).
 
 Heterogeneous agents (Monaco) and absent neighbours use padding. A layer may take an
 ``in_mask [N, in]`` (and ``out_mask [N, out]``) naming each agent's real inputs (outputs): the
