@@ -13,6 +13,7 @@ from netmarl.algos.a2c import (
     spatial_weights,
     training_rewards,
 )
+from netmarl.algos.optim import TF1RMSprop, make_optimizer
 from netmarl.config import ConfigError
 from netmarl.graph import AgentGraph
 from netmarl.runconfig import resolve_config
@@ -406,3 +407,62 @@ def test_target_ema_needs_the_abstract_target():
     graph = AgentGraph.chain(3)
     with pytest.raises(ConfigError, match="target_ema applies to target='abstract'"):
         build_policy("imagcomm", spec_for(graph), graph, options={"target_ema": 0.9})
+
+
+def test_tf1_rmsprop_by_hand():
+    """TF1: v starts at 1, p -= lr g / sqrt(v + eps); torch: v starts at 0, eps outside."""
+    lr, alpha, eps = 0.1, 0.9, 1e-5
+    grads = [torch.tensor([0.5, -0.01]), torch.tensor([0.2, -0.03])]
+    expected = {}
+    for style, v0, step in (("tf1", 1.0, lambda g, v: lr * g / np.sqrt(v + eps)),
+                            ("torch", 0.0, lambda g, v: lr * g / (np.sqrt(v) + eps))):
+        p, v = np.array([1.0, -2.0]), np.full(2, v0)
+        for g in grads:
+            v = alpha * v + (1 - alpha) * g.numpy().astype(np.float64) ** 2
+            p = p - step(g.numpy().astype(np.float64), v)
+        expected[style] = p
+    for style in ("tf1", "torch"):
+        param = torch.nn.Parameter(torch.tensor([1.0, -2.0]))
+        opt = make_optimizer([param], style, lr=lr, alpha=alpha, eps=eps)
+        for g in grads:
+            param.grad = g.clone()
+            opt.step()
+        np.testing.assert_allclose(param.detach().numpy(), expected[style], rtol=1e-6)
+    # a small gradient moves torch's parameter by about lr / sqrt(1 - alpha) at once, TF1's barely
+    assert abs(expected["torch"][1] + 2.0) > 0.3 and abs(expected["tf1"][1] + 2.0) < 0.01
+
+
+def test_tf1_rmsprop_accepts_a_tensor_learning_rate():
+    """The compiled step holds lr as a 0-d tensor; the update is the float one's."""
+    a, b = (torch.nn.Parameter(torch.tensor([1.0, -2.0])) for _ in range(2))
+    opt_a = TF1RMSprop([a], lr=0.1)
+    opt_b = TF1RMSprop([b], lr=torch.tensor(0.1))
+    for p, opt in ((a, opt_a), (b, opt_b)):
+        p.grad = torch.tensor([0.5, 1.0])
+        opt.step()
+    torch.testing.assert_close(a, b)
+
+
+def test_unknown_rmsprop_style_is_a_config_error():
+    with pytest.raises(ConfigError, match="rms_style"):
+        resolve_config("cacc_catchup", "ia2c", {"a2c.rms_style": "tf2"})
+
+
+def test_init_gain_scales_every_initial_weight_and_no_bias():
+    """init_gain = sqrt(2) (the TF master's orthogonal scale) multiplies each weight of the
+    gain-1 draw; biases and padded blocks stay zero, ImagComm's slow copies follow."""
+    graph = directed_graph()
+    spec = spec_for(graph, obs_sizes=[3, 2, 3, 1, 2])  # heterogeneous: padded weight blocks
+    options = {"target": "abstract", "target_ema": 0.9}
+    plain = build_policy("imagcomm", spec, graph, hidden=8, options=options, seed=4)
+    scaled = build_policy("imagcomm", spec, graph, hidden=8, options=options, seed=4,
+                          init_gain=2 ** 0.5)
+    before = dict(plain.named_parameters())
+    for name, p in scaled.named_parameters():
+        factor = 1.0 if name.endswith("bias") else 2 ** 0.5
+        torch.testing.assert_close(p, before[name] * factor, msg=name)
+    assert (scaled.protocol.state_encoder.weight == 0).any()  # padded blocks exist
+    torch.testing.assert_close(scaled.protocol._slow_abstract_weight,
+                               scaled.protocol.abstract.weight)
+    with pytest.raises(ConfigError, match="init_gain"):
+        resolve_config("cacc_catchup", "ia2c", {"a2c.init_gain": 0})

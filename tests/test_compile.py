@@ -16,17 +16,18 @@ pytestmark = [
 ]
 
 
-def _trainer(compile_: bool, reuse: bool) -> Trainer:
+def _trainer(compile_: bool, reuse: bool, rms_style: str) -> Trainer:
     # a linearly decaying rate: the compiled RMSprop step must follow it without recompiling
     over = {"num_envs": 2, "a2c.batch_size": 5, "a2c.hidden": 16, "log_test_episodes": False,
             "reuse_rollout_graph": reuse, "compile": compile_, "total_steps": 40,
-            "a2c.lr_decay": "linear"}
+            "a2c.lr_decay": "linear", "a2c.rms_style": rms_style}
     return Trainer(resolve_config("cacc_catchup", "imagcomm", over))
 
 
-@pytest.mark.parametrize("reuse", [False, True], ids=["recompute", "rollout-graph"])
-def test_compiled_training_matches_eager(reuse):
-    eager, compiled = _trainer(False, reuse), _trainer(True, reuse)
+@pytest.mark.parametrize("reuse, rms_style", [(False, "torch"), (True, "torch"), (False, "tf1")],
+                         ids=["recompute", "rollout-graph", "recompute-tf1-rmsprop"])
+def test_compiled_training_matches_eager(reuse, rms_style):
+    eager, compiled = _trainer(False, reuse, rms_style), _trainer(True, reuse, rms_style)
     graphs = counters["stats"]
     for i in range(3):
         if i == 1:  # everything is compiled by now

@@ -297,3 +297,17 @@ def test_every_protocol_module_is_registered():
             if (issubclass(cls, CommProtocol) and cls is not CommProtocol
                     and cls.__module__ == module.__name__):
                 assert f"{module.__name__}:{name}" in registered, f"{name} is not in ALGORITHMS"
+
+
+def test_resume_keeps_the_tf1_rmsprop_accumulator(tmp_path):
+    """A resumed run with TF1's RMSprop continues from the saved accumulator, not from ones."""
+    cfg = tiny("neurcomm", **{"a2c.rms_style": "tf1", "total_steps": 360})
+    train(cfg, tmp_path / "a", progress=False)
+    train(cfg, tmp_path / "b", progress=False, stop_after_updates=5)
+    train(cfg, tmp_path / "b", progress=False)
+    a = RunDir(tmp_path / "a").load_latest_valid().state
+    b = RunDir(tmp_path / "b").load_latest_valid().state
+    for k in a["policy"]:
+        assert torch.equal(a["policy"][k], b["policy"][k]), k
+    squares = [s["square_avg"] for s in b["optimizer"]["state"].values()]
+    assert squares and all(not torch.equal(s, torch.ones_like(s)) for s in squares)

@@ -159,7 +159,8 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
 
     def frozen_policy(env: Any) -> Any:
         policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
-                              options=cfg.protocol, seed=cfg.seed)
+                              options=cfg.protocol, seed=cfg.seed,
+                              init_gain=cfg.a2c.init_gain)
         load_policy_state(policy, state["policy"], source)
         return policy.eval()
 

@@ -165,7 +165,8 @@ class Trainer:
         self.env = make_env(cfg, B, "train", self.device)
         spec = self.env.spec
         self.policy = build_policy(cfg.algo, spec, self.env.graph, hidden=cfg.a2c.hidden,
-                                   options=cfg.protocol, seed=cfg.seed).to(self.device)
+                                   options=cfg.protocol, seed=cfg.seed,
+                                   init_gain=cfg.a2c.init_gain).to(self.device)
         self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
                                   cfg.total_steps, seed=cfg.seed,
                                   steps_per_decision=cfg.decision_interval)

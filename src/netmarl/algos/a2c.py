@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from pydantic import ConfigDict, Field
 
+from netmarl.algos.optim import make_optimizer
 from netmarl.algos.policy import Evaluated, NetworkedPolicy, State
 from netmarl.config import StrictModel
 from netmarl.nn import allow_recompiles, deferred_weight_grads
@@ -49,6 +50,9 @@ class A2CConfig(StrictModel):
     lr_min: float = Field(0.0, ge=0)
     rms_alpha: float = Field(0.99, gt=0, lt=1)
     rms_eps: float = Field(1e-5, gt=0)
+    rms_style: Literal["torch", "tf1"] = Field(
+        "torch", description="RMSprop's conventions: torch (accumulator starts at 0, eps outside "
+        "the square root) or tf1 (starts at 1, eps inside; the reference's TensorFlow code)")
     max_grad_norm: float = Field(40.0, gt=0, description="joint L2 clip over all agents")
     value_coef: float = Field(0.5, ge=0)
     entropy_coef: float = Field(0.05, ge=0)
@@ -56,6 +60,8 @@ class A2CConfig(StrictModel):
     reward_clip: float = Field(-1.0, description="clip |r| after normalising; <= 0 is off")
     coop_gamma: float = Field(-1.0, le=1, description="spatial discount; < 0 = global reward")
     hidden: int = Field(64, ge=1, description="width of every layer and of the LSTM")
+    init_gain: float = Field(1.0, gt=0, description="scale of the orthogonal initial weights (1: "
+                             "the reference's PyTorch branch; 1.414...: its TensorFlow master)")
     # -- the update rule (defaults: A2C, one pass, n-step returns)
     gae_lambda: float = Field(1.0, ge=0, le=1, description="GAE(lambda); 1 = n-step returns")
     epochs: int = Field(1, ge=1, description="K optimiser passes over each batch")
@@ -214,9 +220,8 @@ class A2CLearner:
                  total_steps: int, seed: int = 0, steps_per_decision: int = 1):
         self.policy, self.config, self.total_steps, self.seed = policy, config, total_steps, seed
         self.gamma = config.gamma ** steps_per_decision
-        self.optimizer = torch.optim.RMSprop(policy.parameters(), lr=config.lr,
-                                             alpha=config.rms_alpha, eps=config.rms_eps,
-                                             foreach=True)
+        self.optimizer = make_optimizer(policy.parameters(), config.rms_style, lr=config.lr,
+                                        alpha=config.rms_alpha, eps=config.rms_eps)
         device = next(policy.parameters()).device
         self.weights = spatial_weights(distances, config.coop_gamma).to(device)  # [N, N]
         self._recompute_terms = None
