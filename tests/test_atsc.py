@@ -673,3 +673,30 @@ def test_garbage_collected_env_stops_its_workers(cache):
     gc.collect()
     time.sleep(0.3)
     assert not any(_alive(p) for p in pids)
+
+
+def test_a_failed_traci_connect_kills_its_sumo_server(tmp_path, monkeypatch):
+    """A connection error other than a refused port (here: a TraCI client whose signature does
+    not match) is raised, and the server started for it does not outlive the start."""
+    import subprocess
+    import sys
+
+    import traci.connection
+
+    from netmarl.envs.atsc import sim
+
+    started, real_popen = [], subprocess.Popen
+
+    def popen(*args, **kwargs):
+        started.append(real_popen(*args, **kwargs))
+        return started[-1]
+
+    def mismatched_client(*args):
+        raise TypeError("Connection.__init__() takes 4 positional arguments but 7 were given")
+
+    monkeypatch.setattr(sim.subprocess, "Popen", popen)
+    monkeypatch.setattr(traci.connection, "Connection", mismatched_client)
+    server = [sys.executable, "-c", "import time; time.sleep(60)"]  # stands in for sumo
+    with pytest.raises(TypeError, match="positional arguments"):
+        sim._start_traci(server, str(tmp_path / "err.log"))
+    assert len(started) == 1 and started[0].poll() is not None

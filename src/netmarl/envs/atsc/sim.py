@@ -62,7 +62,12 @@ def sumo_binary(gui: bool = False) -> str:
 
 
 def _start_traci(cmd: list[str], err_file: str, tries: int = 3) -> Any:
-    """Start a SUMO server on a free port and connect, polling every 20 ms (no 1 s sleeps)."""
+    """Start a SUMO server on a free port and connect, polling every 20 ms (no 1 s sleeps).
+
+    A server that could not be connected to is killed, whatever the error (a refused port is
+    retried; anything else, such as a TraCI client that does not match the SUMO binary, is
+    raised), so that no SUMO process outlives a failed start.
+    """
     from sumolib.miscutils import getFreeSocketPort
     from traci.connection import Connection
 
@@ -72,15 +77,24 @@ def _start_traci(cmd: list[str], err_file: str, tries: int = 3) -> Any:
             proc = subprocess.Popen(cmd + ["--remote-port", str(port)],
                                     stdout=subprocess.DEVNULL, stderr=err)
         deadline = time.monotonic() + 60.0
-        while proc.poll() is None and time.monotonic() < deadline:
-            try:
-                return Connection("localhost", port, proc, None, True, None)
-            except OSError:
-                time.sleep(0.02)
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        try:
+            while proc.poll() is None and time.monotonic() < deadline:
+                try:
+                    return Connection("localhost", port, proc, None, True, None)
+                except OSError:
+                    time.sleep(0.02)
+        except BaseException:
+            _kill(proc)
+            raise
+        _kill(proc)
     raise RuntimeError(f"could not start SUMO over TraCI: {Path(err_file).read_text()[-300:]}")
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    """Kill ``proc`` if it still runs, and reap it."""
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
 
 
 def _wave_wait_index(sizes: tuple[int, ...]) -> np.ndarray:
