@@ -448,21 +448,31 @@ def test_unknown_rmsprop_style_is_a_config_error():
         resolve_config("cacc_catchup", "ia2c", {"a2c.rms_style": "tf2"})
 
 
-def test_init_gain_scales_every_initial_weight_and_no_bias():
+@pytest.mark.parametrize("algo", algorithm_names())
+def test_init_gain_scales_every_initial_weight_and_no_bias(algo):
     """init_gain = sqrt(2) (the TF master's orthogonal scale) multiplies each weight of the
-    gain-1 draw; biases and padded blocks stay zero, ImagComm's slow copies follow."""
+    gain-1 draw of every protocol's layers; biases and padded blocks stay zero, ImagComm's slow
+    copies follow."""
     graph = directed_graph()
     spec = spec_for(graph, obs_sizes=[3, 2, 3, 1, 2])  # heterogeneous: padded weight blocks
-    options = {"target": "abstract", "target_ema": 0.9}
-    plain = build_policy("imagcomm", spec, graph, hidden=8, options=options, seed=4)
-    scaled = build_policy("imagcomm", spec, graph, hidden=8, options=options, seed=4,
+    options = {"target": "abstract", "target_ema": 0.9} if algo == "imagcomm" else None
+    plain = build_policy(algo, spec, graph, hidden=8, options=options, seed=4)
+    scaled = build_policy(algo, spec, graph, hidden=8, options=options, seed=4,
                           init_gain=2 ** 0.5)
     before = dict(plain.named_parameters())
     for name, p in scaled.named_parameters():
         factor = 1.0 if name.endswith("bias") else 2 ** 0.5
         torch.testing.assert_close(p, before[name] * factor, msg=name)
-    assert (scaled.protocol.state_encoder.weight == 0).any()  # padded blocks exist
-    torch.testing.assert_close(scaled.protocol._slow_abstract_weight,
-                               scaled.protocol.abstract.weight)
+    assert any((p == 0).any() for name, p in scaled.named_parameters()
+               if not name.endswith("bias"))  # padded blocks exist and stay zero
+    if algo == "imagcomm":
+        torch.testing.assert_close(scaled.protocol._slow_abstract_weight,
+                                   scaled.protocol.abstract.weight)
+
+
+def test_init_gain_must_be_positive():
     with pytest.raises(ConfigError, match="init_gain"):
         resolve_config("cacc_catchup", "ia2c", {"a2c.init_gain": 0})
+    graph = directed_graph()
+    with pytest.raises(ValueError, match="init_gain"):
+        build_policy("ia2c", spec_for(graph), graph, init_gain=float("nan"))

@@ -12,7 +12,6 @@ Example:
 from __future__ import annotations
 
 import importlib
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -66,20 +65,9 @@ def build_policy(algo: str, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
         init_gain: scale of every orthogonal weight matrix (1: the reference's PyTorch
             branch; sqrt(2): its TensorFlow master); biases stay zero.
     """
-    if not (math.isfinite(init_gain) and init_gain > 0):
-        raise ValueError(f"init_gain must be a positive finite number, got {init_gain}")
     cls = protocol_class(algo)
     opts = build(cls.Options, options or {}, where=f"{algo} options")
     comm_graph = graph.k_hop(cls.hops) if cls.hops > 1 else graph
     gen = torch.Generator().manual_seed(seed)
-    ctx = ProtocolContext(spec, comm_graph, hidden=hidden, generator=gen)
-    policy = NetworkedPolicy(ctx, cls(ctx, opts))
-    if init_gain != 1.0:  # orthogonal * gain, as if drawn with it; padded blocks stay zero
-        with torch.no_grad():
-            for name, param in policy.named_parameters():
-                if not name.endswith("bias"):
-                    param.mul_(init_gain)
-            for name, buffer in policy.named_buffers():
-                if name.endswith("_weight"):  # slowly moving copies of weights (ImagComm)
-                    buffer.mul_(init_gain)
-    return policy
+    ctx = ProtocolContext(spec, comm_graph, hidden=hidden, generator=gen, init_gain=init_gain)
+    return NetworkedPolicy(ctx, cls(ctx, opts))

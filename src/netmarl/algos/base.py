@@ -19,6 +19,7 @@ Layout: agent-first, ``[N, R, F]`` with ``R = T * B`` rows for ``encode`` and ``
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -28,7 +29,7 @@ from torch import nn
 from netmarl.config import StrictModel
 from netmarl.envs.base import EnvSpec
 from netmarl.graph import AgentGraph
-from netmarl.nn import StackedLinear
+from netmarl.nn import StackedLinear, StackedLSTMCell
 
 __all__ = ["ProtocolContext", "CommProtocol", "NoOptions", "Encoded"]
 
@@ -53,13 +54,19 @@ class ProtocolContext:
         graph: the communication graph (the scenario's graph, or its k-hop closure).
         hidden: width of every encoder and of the LSTM (64 in every reference config).
         generator: torch generator for weight initialisation.
+        init_gain: scale of every orthogonal initial weight (1: the reference's PyTorch branch;
+            sqrt(2): its TensorFlow master). Layers built with :meth:`linear` and
+            :meth:`lstm_cell` take the generator and the scale from here.
     """
 
     def __init__(self, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, init_gain: float = 1.0):
         if graph.n_agents != spec.n_agents:
             raise ValueError(f"graph has {graph.n_agents} agents, spec has {spec.n_agents}")
+        if not (math.isfinite(init_gain) and init_gain > 0):
+            raise ValueError(f"init_gain must be a positive finite number, got {init_gain}")
         self.spec, self.graph, self.hidden, self.generator = spec, graph, hidden, generator
+        self.init_gain = init_gain
         self.n_agents, self.obs_dim, self.n_actions = spec.n_agents, spec.obs_dim, spec.n_actions
         index, mask = graph.neighbor_index("ascending")
         self.nbr_index = torch.as_tensor(index)  # [N, D]
@@ -111,26 +118,37 @@ class ProtocolContext:
         blocks = blocks.reshape(self.n_agents, -1)
         return torch.cat([own, blocks], dim=1) if include_self else blocks
 
-    # -- the per-agent layers several protocols share (built in call order: same init draws)
+    # -- per-agent layers, drawn in call order from the context's generator at its scale
+    def linear(self, in_features: int, out_features: int, in_mask: torch.Tensor | None = None,
+               out_mask: torch.Tensor | None = None) -> StackedLinear:
+        """One affine map per agent, ``[N, R, in] -> [N, R, out]`` (masks: real entries)."""
+        return StackedLinear(self.n_agents, in_features, out_features, in_mask, out_mask,
+                             generator=self.generator, gain=self.init_gain)
+
+    def lstm_cell(self, input_size: int, in_mask: torch.Tensor | None = None,
+                  input_split: int | None = None) -> StackedLSTMCell:
+        """One ``hidden``-wide LSTM cell per agent (``StackedLSTMCell``)."""
+        return StackedLSTMCell(self.n_agents, input_size, self.hidden, in_mask,
+                               generator=self.generator, input_split=input_split,
+                               gain=self.init_gain)
+
+    # -- the layers several protocols share
     def state_encoder(self) -> StackedLinear:
         """``FC([s_i, s_{N_i}]) : [N, R, (1 + D) S] -> [N, R, H]`` (real entries only)."""
-        return StackedLinear(self.n_agents, (1 + self.max_degree) * self.obs_dim, self.hidden,
-                             in_mask=self.neighborhood_mask(self.obs_mask),
-                             generator=self.generator)
+        return self.linear((1 + self.max_degree) * self.obs_dim, self.hidden,
+                           in_mask=self.neighborhood_mask(self.obs_mask))
 
     def fingerprint_encoder(self) -> StackedLinear:
         """``FC(pi_{N_i,t-1}) : [N, R, D A] -> [N, R, H]``."""
-        return StackedLinear(self.n_agents, self.max_degree * self.n_actions, self.hidden,
-                             in_mask=self.neighborhood_mask(self.action_mask, include_self=False),
-                             generator=self.generator)
+        return self.linear(self.max_degree * self.n_actions, self.hidden,
+                           in_mask=self.neighborhood_mask(self.action_mask, include_self=False))
 
     def message_encoder(self, width: int | None = None) -> StackedLinear:
         """``FC([m_{j1}, ..., m_{jD}]) : [N, R, D W] -> [N, R, H]`` for W-wide messages."""
         width = width or self.hidden
         real = torch.ones(self.n_agents, width, dtype=torch.bool)
-        return StackedLinear(self.n_agents, self.max_degree * width, self.hidden,
-                             in_mask=self.neighborhood_mask(real, include_self=False),
-                             generator=self.generator)
+        return self.linear(self.max_degree * width, self.hidden,
+                           in_mask=self.neighborhood_mask(real, include_self=False))
 
     def neighborhood_states(self, obs: torch.Tensor) -> torch.Tensor:
         """``s_{V_i}``: ``obs [N, R, S] -> [N, R, (1 + D) S]``."""
@@ -145,9 +163,10 @@ class ProtocolContext:
 class CommProtocol(nn.Module):
     """Base class: one subclass per algorithm, in its own small file.
 
-    Subclasses set ``static_size`` and ``dynamic_size`` (``0`` when there is no per-step
-    message) in ``__init__`` and implement :meth:`encode` and, if ``dynamic_size > 0``,
-    :meth:`message`. ``lstm_in_mask`` marks the LSTM inputs each agent really has.
+    Subclasses build their layers with ``ctx.linear`` (seeded, at the run's initial scale), set
+    ``static_size`` and ``dynamic_size`` (``0`` when there is no per-step message) in
+    ``__init__`` and implement :meth:`encode` and, if ``dynamic_size > 0``, :meth:`message`.
+    ``lstm_in_mask`` marks the LSTM inputs each agent really has.
     """
 
     Options: ClassVar[type[StrictModel]] = NoOptions

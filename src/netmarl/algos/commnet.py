@@ -13,7 +13,6 @@ import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear
 
 
 class CommNetOptions(StrictModel):
@@ -30,10 +29,9 @@ class CommNet(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: CommNetOptions):
         super().__init__(ctx, options)
-        n, h = ctx.n_agents, ctx.hidden
+        h = ctx.hidden
         self.state_encoder = ctx.state_encoder()
-        self.msg_encoder = StackedLinear(n, h, h, in_mask=ctx.block_mask(h),
-                                         generator=ctx.generator)
+        self.msg_encoder = ctx.linear(h, h, in_mask=ctx.block_mask(h))
         self.act = torch.relu if options.activation == "relu" else torch.tanh
         self.static_size = self.dynamic_size = h
 

@@ -16,7 +16,6 @@ import torch
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear
 
 
 class DIALOptions(StrictModel):
@@ -33,13 +32,12 @@ class DIAL(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: DIALOptions):
         super().__init__(ctx, options)
-        n, h = ctx.n_agents, ctx.hidden
+        h = ctx.hidden
         if ctx.n_actions > h:
             raise ValueError(f"DIAL needs n_actions <= hidden ({ctx.n_actions} > {h})")
         self.state_encoder = ctx.state_encoder()
         self.msg_encoder = ctx.message_encoder()
-        self.sender = (StackedLinear(n, h, h, generator=ctx.generator) if options.sender_layer
-                       else None)
+        self.sender = ctx.linear(h, h) if options.sender_layer else None
         self.static_size = self.dynamic_size = h
         self._has_nbr = ctx.has_neighbors.to(torch.float32)[:, None, None]  # [N, 1, 1]
 

@@ -17,7 +17,6 @@ from torch import nn
 
 from netmarl.algos.base import CommProtocol, Encoded, ProtocolContext
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear
 
 
 class IA2CConsensus(CommProtocol):
@@ -27,8 +26,7 @@ class IA2CConsensus(CommProtocol):
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__(ctx, options)
-        self.state_encoder = StackedLinear(ctx.n_agents, ctx.obs_dim, ctx.hidden,
-                                           in_mask=ctx.obs_mask, generator=ctx.generator)
+        self.state_encoder = ctx.linear(ctx.obs_dim, ctx.hidden, in_mask=ctx.obs_mask)
         self.static_size = ctx.hidden
         adj = torch.as_tensor(ctx.graph.adjacency, dtype=torch.float32) + torch.eye(ctx.n_agents)
         self.register_buffer("consensus", adj / adj.sum(dim=1, keepdim=True))  # [N, N]

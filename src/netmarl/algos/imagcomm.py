@@ -56,7 +56,7 @@ from netmarl.algos.base import ProtocolContext
 from netmarl.algos.neurcomm import NeurComm
 from netmarl.algos.policy import to_agent_first
 from netmarl.config import StrictModel
-from netmarl.nn import StackedLinear, affine
+from netmarl.nn import affine
 
 
 class ImagCommOptions(StrictModel):
@@ -91,18 +91,17 @@ class ImagComm(NeurComm):
 
     def __init__(self, ctx: ProtocolContext, options: ImagCommOptions):
         super().__init__(ctx, options)
-        n, h, s, g = ctx.n_agents, ctx.hidden, ctx.obs_dim, ctx.generator
+        h, s = ctx.hidden, ctx.obs_dim
         k = options.imagination_steps
         self.k = k
-        self.abstract = StackedLinear(n, 2 * h, h, generator=g)  # f_j
-        self.world_1 = StackedLinear(n, h, h, generator=g)  # W^ hidden layer
-        self.world_2 = StackedLinear(n, h, h, generator=g)  # W^ output layer
-        self.coupled_1 = (StackedLinear(n, 2 * h, h, generator=g)
+        self.abstract = ctx.linear(2 * h, h)  # f_j
+        self.world_1 = ctx.linear(h, h)  # W^ hidden layer
+        self.world_2 = ctx.linear(h, h)  # W^ output layer
+        self.coupled_1 = (ctx.linear(2 * h, h)
                           if options.coupling == "neighbors" and k > 1 else None)
         raw = options.target == "raw"
-        self.decoder = StackedLinear(n, h, s, out_mask=ctx.obs_mask, generator=g) if raw else None
-        self.target_encoder = None if raw else StackedLinear(n, s, h, in_mask=ctx.obs_mask,
-                                                             generator=g)  # g_i
+        self.decoder = ctx.linear(h, s, out_mask=ctx.obs_mask) if raw else None
+        self.target_encoder = None if raw else ctx.linear(s, h, in_mask=ctx.obs_mask)  # g_i
         width = s if raw else h
         self.belief_encoder = ctx.message_encoder(k * width)  # receiver side of b_{N_i}
         self.dynamic_size = 2 * h  # [e_m, e_b]

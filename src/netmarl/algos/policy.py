@@ -24,7 +24,7 @@ import torch
 from torch import nn
 
 from netmarl.algos.base import CommProtocol, ProtocolContext
-from netmarl.nn import StackedLinear, StackedLSTMCell, affine, allow_recompiles, masked_log_softmax
+from netmarl.nn import affine, allow_recompiles, masked_log_softmax
 from netmarl.nn.aot import AOTStep
 
 __all__ = ["NetworkedPolicy", "Unrolled", "ActStep", "Evaluated"]
@@ -88,16 +88,14 @@ class NetworkedPolicy(nn.Module):
     def __init__(self, ctx: ProtocolContext, protocol: CommProtocol):
         super().__init__()
         self.ctx, self.protocol = ctx, protocol
-        n, h, a, g = ctx.n_agents, ctx.hidden, ctx.n_actions, ctx.generator
+        n, h, a = ctx.n_agents, ctx.hidden, ctx.n_actions
         split = protocol.static_size if protocol.combine == "concat" else None
-        self.lstm = StackedLSTMCell(n, protocol.lstm_input_size, h,
-                                    in_mask=protocol.lstm_in_mask(), generator=g,
-                                    input_split=split)
-        self.actor = StackedLinear(n, h, a, out_mask=ctx.action_mask, generator=g)
+        self.lstm = ctx.lstm_cell(protocol.lstm_input_size, in_mask=protocol.lstm_in_mask(),
+                                  input_split=split)
+        self.actor = ctx.linear(h, a, out_mask=ctx.action_mask)
         critic_mask = torch.cat([torch.ones(n, h, dtype=torch.bool),
                                  ctx.neighborhood_mask(ctx.action_mask, include_self=False)], 1)
-        self.critic = StackedLinear(n, h + ctx.max_degree * a, 1, in_mask=critic_mask,
-                                    generator=g)
+        self.critic = ctx.linear(h + ctx.max_degree * a, 1, in_mask=critic_mask)
         sizes = torch.as_tensor(ctx.spec.action_sizes)
         self.register_buffer("_last_action", (sizes - 1)[:, None], persistent=False)  # [N, 1]
         self._compiled_step = self._compiled_act = None

@@ -106,15 +106,16 @@ class StackedLinear(nn.Module):
         in_mask: optional ``[N, in]`` bool of each agent's real inputs.
         out_mask: optional ``[N, out]`` bool of each agent's real outputs.
         generator: torch generator for the initialisation (seeded by the trainer).
+        gain: scale of the orthogonal weights (1 as ``nn.init.orthogonal_``'s default).
     """
 
     def __init__(self, n_agents: int, in_features: int, out_features: int,
                  in_mask: torch.Tensor | None = None, out_mask: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, gain: float = 1.0):
         super().__init__()
         self.n_agents, self.in_features, self.out_features = n_agents, in_features, out_features
         self.weight = nn.Parameter(orthogonal_stack(n_agents, in_features, out_features,
-                                                    in_mask, out_mask, generator=generator))
+                                                    in_mask, out_mask, gain, generator))
         self.bias = nn.Parameter(torch.zeros(n_agents, 1, out_features))
         _freeze_padding(self.weight, self.bias, in_mask, out_mask)
 
@@ -133,16 +134,17 @@ class StackedLSTMCell(nn.Module):
     """N independent LSTM cells (gate order i, f, g, o as ``nn.LSTMCell``).
 
     ``x [N, R, in]``, ``(h, c) [N, R, H]`` -> ``(h', c') [N, R, H]``. Input and recurrent
-    weights are orthogonal (gain 1) and both biases zero, as the reference
-    (docs/algorithms.md, item 1).
+    weights are orthogonal (scale ``gain``, 1 by default) and both biases zero, as the
+    reference (docs/algorithms.md, item 1).
     """
 
     def __init__(self, n_agents: int, input_size: int, hidden_size: int,
                  in_mask: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None, input_split: int | None = None):
+                 generator: torch.Generator | None = None, input_split: int | None = None,
+                 gain: float = 1.0):
         super().__init__()
         self.n_agents, self.input_size, self.hidden_size = n_agents, input_size, hidden_size
-        init = orthogonal_stack(n_agents, input_size, 4 * hidden_size, in_mask,
+        init = orthogonal_stack(n_agents, input_size, 4 * hidden_size, in_mask, gain=gain,
                                 generator=generator)  # [N, in, 4H]
         # Input weights may be stored as two row blocks (static inputs | per-step messages) so
         # that each part multiplies its own parameter: slicing one parameter per step would make
@@ -154,7 +156,7 @@ class StackedLSTMCell(nn.Module):
         for block, (a, b) in zip(self.weight_ih_blocks, zip(cuts[:-1], cuts[1:])):
             _freeze_padding(block, None, None if in_mask is None else in_mask[:, a:b], None)
         self.weight_hh = nn.Parameter(orthogonal_stack(n_agents, hidden_size, 4 * hidden_size,
-                                                       generator=generator))
+                                                       gain=gain, generator=generator))
         # nn.LSTMCell has two biases; their sum is all that matters, both start at zero.
         self.bias = nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size))
 
