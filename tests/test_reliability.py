@@ -48,10 +48,21 @@ def cli_command(*args: str, slow_fsync: bool = False) -> list[str]:
     return [sys.executable, "-m", "netmarl.cli", *args]
 
 
+def _default_stop_signals() -> None:
+    """SIGINT and SIGTERM at their default in the child, as a terminal starts a command.
+
+    A shell without job control starts background commands (``cmd &``) with SIGINT ignored,
+    children inherit that, and netmarl leaves an ignored signal alone (a sweep's workers rely
+    on it); the stop-signal tests must not depend on how the suite was started.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def spawn(cmd: list[str]) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env)
+                            env=env, preexec_fn=_default_stop_signals)
 
 
 def run_cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
