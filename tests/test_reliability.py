@@ -59,10 +59,13 @@ def _default_stop_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def spawn(cmd: list[str]) -> subprocess.Popen[str]:
+def spawn(cmd: list[str], new_session: bool = False) -> subprocess.Popen[str]:
+    """``cmd`` as a child; ``new_session``: in its own process group (``os.killpg`` reaches it
+    and its children, and nothing else)."""
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, preexec_fn=_default_stop_signals)
+                            env=env, preexec_fn=_default_stop_signals,
+                            start_new_session=new_session)
 
 
 def run_cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
@@ -722,13 +725,24 @@ def test_a_stop_signal_finishes_the_update_and_checkpoints(tmp_path, sig, code):
 def test_a_second_stop_signal_exits_at_once(capsys):
     from netmarl.train import _StopOnSignal
 
-    stop = _StopOnSignal()
+    now = [100.0]
+    stop = _StopOnSignal(clock=lambda: now[0])
     stop._handle(signal.SIGTERM, None)
     assert stop.signum == signal.SIGTERM
+    now[0] += 0.5  # the same group-wide SIGTERM, passed on by a sweep: still one stop
+    stop._handle(signal.SIGTERM, None)
+    assert "second" not in capsys.readouterr().err
+    now[0] += _StopOnSignal.DUPLICATE_S
     with pytest.raises(SystemExit) as exit_info:
         stop._handle(signal.SIGTERM, None)
     assert exit_info.value.code == 143
     assert "second SIGTERM: stopping now" in capsys.readouterr().err
+
+    stop = _StopOnSignal(clock=lambda: now[0])
+    stop._handle(signal.SIGINT, None)
+    with pytest.raises(SystemExit) as exit_info:  # a second Ctrl-C is never a duplicate
+        stop._handle(signal.SIGINT, None)
+    assert exit_info.value.code == 130
 
 
 def test_a_full_disk_is_one_line_and_keeps_the_last_checkpoint(tmp_path, capsys, monkeypatch):
@@ -784,9 +798,13 @@ def test_a_killed_worker_is_named_by_its_signal():
 
 
 @pytest.mark.slow
-def test_a_stopped_sweep_passes_the_stop_to_its_workers(tmp_path):
+@pytest.mark.parametrize("to_group", [False, True], ids=["to-sweep", "to-process-group"])
+def test_a_stopped_sweep_passes_the_stop_to_its_workers(tmp_path, to_group):
     """Seed 1 is already queued to the one worker when the stop comes (the pool hands out a
-    task ahead); it must not start."""
+    task ahead); it must not start. A SIGTERM to the whole process group (a scheduler's stop)
+    reaches the training twice, directly and from the sweep: one stop, with a checkpoint. (The
+    two often arrive before the training's handler runs and count once anyway;
+    test_a_second_stop_signal_exits_at_once checks the case where they do not.)"""
     root = tmp_path / "sweep"
     cmd = cli_command("sweep", "--root", str(root), "--scenarios", "cacc_catchup", "--algos",
                       "neurcomm", "--seeds", "0,1", "--workers", "1", "--steps", "1000000",
@@ -796,17 +814,21 @@ def test_a_stopped_sweep_passes_the_stop_to_its_workers(tmp_path):
                                                           "env.done_granularity=30",
                                                           "a2c.batch_size=30"]) for a in pair])
     run = RunDir(root / "cacc_catchup" / "neurcomm" / "seed0")
-    proc = spawn(cmd)
+    proc = spawn(cmd, new_session=to_group)
     try:
         wait_for(lambda: logged_episodes(run) >= 2 or proc.poll() is not None, 240,
                  "the sweep's first episodes")
-        proc.send_signal(signal.SIGTERM)
+        if to_group:
+            os.killpg(proc.pid, signal.SIGTERM)
+        else:
+            proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 143, err
     assert "asking the running points to checkpoint" in err
+    assert "without a checkpoint" not in err
     (ckpt,) = run.checkpoints()  # written at the stop: periodic checkpoints are off
     assert run.load_checkpoint(ckpt)["counters"]["env_steps"] >= 120
     assert not (root / "cacc_catchup" / "neurcomm" / "seed1").exists(), err

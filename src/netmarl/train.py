@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -440,18 +440,24 @@ class TrainingInterrupted(Exception):
 
 class _StopOnSignal:
     """Turn SIGINT and SIGTERM into a stop request that the training loop honours between
-    updates; a second signal stops at once (``KeyboardInterrupt``).
+    updates.
 
     Installed only in the main thread, and not for a signal the process ignores (a sweep's
     workers ignore SIGINT: their parent passes every stop on as SIGTERM). A second signal
-    exits at once with ``128 + signum``.
+    exits at once with ``128 + signum``, without a checkpoint, except a SIGTERM within
+    ``DUPLICATE_S`` of the first: a SIGTERM sent to a whole process group (``kill -- -PGID``,
+    a batch scheduler, ``docker stop``) reaches a sweep's trainings both directly and passed
+    on by the sweep, and that is one stop, which must still checkpoint.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    DUPLICATE_S = 2.0
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
         self.signum: int | None = None
         self._previous: dict[int, Any] = {}
+        self._clock = clock
+        self._first_at = 0.0
 
     def __enter__(self) -> _StopOnSignal:
         if threading.current_thread() is threading.main_thread():
@@ -466,10 +472,13 @@ class _StopOnSignal:
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.signum is not None:
+            if (signum == self.signum == signal.SIGTERM
+                    and self._clock() - self._first_at < self.DUPLICATE_S):
+                return  # the same group-wide stop, delivered twice
             print(f"netmarl train: second {signal.Signals(signum).name}: stopping now, "
                   "without a checkpoint", file=sys.stderr)
             raise SystemExit(128 + signum)
-        self.signum = signum
+        self.signum, self._first_at = signum, self._clock()
         print(f"netmarl train: {signal.Signals(signum).name} received: finishing the current "
               "update, then writing a checkpoint (send it again to stop at once)",
               file=sys.stderr)
