@@ -1,6 +1,7 @@
 # netmarl's recipe carried over from CACC to traffic signals: the update-rule departures only
-# (SUMO already decides every 5 s, and one SUMO copy is the paper's B). Not yet measured on this
-# scenario: results/sweeps/atsc_1m_tuned.yaml is the labelled ImagComm run that measures it.
+# (SUMO already decides every 5 s, and one SUMO copy is the paper's B). Measured on this
+# scenario to 148k of the 1M steps of results/sweeps/atsc_1m_tuned.yaml (ImagComm): no nearer
+# `greedy` than the paper presets' runs there (results/atsc_1m/README.md).
 defaults:
   a2c:
     advantage_norm: true      # advantages standardised per agent and batch
