@@ -60,7 +60,7 @@ def test_recomputed_policy_equals_behaviour_policy():
     """Q1 fixed and no batch-boundary double step (Q2; docs/algorithms.md, items 6 and 7):
     recomputation reproduces the rollout."""
     tr, batch = _policy_and_batch()
-    ev = tr.learner.recompute(batch)
+    ev, _ = tr.learner.recompute(batch)
     T, B, N = batch.actions.shape
     torch.testing.assert_close(ev.value.T.reshape(T, B, N), batch.values, atol=1e-5, rtol=1e-5)
 
@@ -96,14 +96,14 @@ def test_rollout_graph_gives_the_same_gradients_as_recomputation(algo):
 def test_entropy_term_raises_entropy():
     tr, batch = _policy_and_batch("ia2c")
     learner = tr.learner
-    before = learner.recompute(batch).entropy.mean()
+    before = learner.recompute(batch)[0].entropy.mean()
     for _ in range(3):
-        ev = learner.recompute(batch)
+        ev, _ = learner.recompute(batch)
         loss = -ev.entropy.mean(dim=1).sum()
         learner.optimizer.zero_grad()
         loss.backward()
         learner.optimizer.step()
-    assert learner.recompute(batch).entropy.mean() > before
+    assert learner.recompute(batch)[0].entropy.mean() > before
 
 
 def test_imagination_gradients_reach_the_right_modules():
@@ -213,8 +213,8 @@ def test_deferred_weight_grads_equal_plain_autograd(algo):
     tr, batch = _policy_and_batch(algo, T=8)
     returns, advantages = torch.randn_like(batch.values), torch.randn_like(batch.values)
     scoped, _ = tr.learner.losses(batch, returns, advantages)  # the deferral scope inside
-    plain, _ = tr.learner._loss_tensors(batch, returns, advantages, None,
-                                        tr.learner.entropy_coef)  # no scope
+    plain, _, _ = tr.learner._loss_tensors(batch, returns, advantages, None,
+                                           tr.learner.entropy_coef)  # no scope
     assert _graph_has(sum(scoped.values()), "_DeferredProductBackward")
     assert not _graph_has(sum(plain.values()), "_DeferredProductBackward")
     _assert_same_gradients(_gradients(tr, scoped), _gradients(tr, plain))
@@ -269,7 +269,7 @@ def test_clipped_surrogate_by_hand():
     tr, batch = _policy_and_batch("ia2c", T=2, B=1)
     learner = tr.learner
     learner.config = learner.config.model_copy(update={"clip_ratio": 0.2})
-    ev = learner.recompute(batch)
+    ev, _ = learner.recompute(batch)
     N = ev.log_prob.shape[0]
     # old log-probs chosen so that rho is 1.5 at row 0 and 0.5 at row 1 for every agent
     old = (ev.log_prob.detach() - torch.log(torch.tensor([1.5, 0.5]))[None, :]).T  # [R, N]

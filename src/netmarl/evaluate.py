@@ -32,7 +32,6 @@ import numpy as np
 import torch
 
 import netmarl
-from netmarl.algos import build_policy
 from netmarl.config import build
 from netmarl.envs import make, scenario_entry
 from netmarl.envs.hold import HeldActions
@@ -152,15 +151,14 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
         checkpoint: a checkpoint file (default: the newest that loads).
         record: write the per-step / per-second traffic series.
     """
+    from netmarl.runconfig import make_policy
     from netmarl.train import load_policy_state
 
     run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
     platoon = scenario_entry(cfg.scenario).records == "platoon"
 
     def frozen_policy(env: Any) -> Any:
-        policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
-                              options=cfg.protocol, seed=cfg.seed,
-                              init_gain=cfg.a2c.init_gain)
+        policy = make_policy(cfg, env)
         load_policy_state(policy, state["policy"], source)
         return policy.eval()
 

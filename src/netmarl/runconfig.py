@@ -16,15 +16,16 @@ from typing import Any, Literal
 import torch
 from pydantic import Field, model_validator
 
-from netmarl.algos import algorithm_names
+from netmarl.algos import algorithm_names, build_policy
 from netmarl.algos.a2c import A2CConfig
+from netmarl.algos.policy import NetworkedPolicy
 from netmarl.config import ConfigError, StrictModel, build
 from netmarl.envs import env_config, make, scenario_names
 from netmarl.envs.hold import HeldActions
 from netmarl.presets import PAPER, load_preset
 
 __all__ = ["TrainConfig", "RESUMABLE_KEYS", "resolve_config", "resolve_device", "make_env",
-           "default_run_dir", "saved_config"]
+           "make_policy", "default_run_dir", "saved_config"]
 
 #: config keys a resumed run may change: the budget, fault tolerance, and settings that change
 #: neither the training data nor its random streams (test-episode logging, compilation)
@@ -89,12 +90,20 @@ class TrainConfig(StrictModel):
         if self.reuse_rollout_graph and not self.a2c.single_pass:
             raise ValueError("reuse_rollout_graph=true needs one optimiser step per batch "
                              "(a2c.epochs=1, a2c.minibatches=1)")
+        if self.a2c.batch_boundary == "double_step":
+            if not self.a2c.single_pass:
+                raise ValueError("a2c.batch_boundary=double_step needs one optimiser step per "
+                                 "batch (a2c.epochs=1, a2c.minibatches=1)")
+            if self.reuse_rollout_graph:
+                raise ValueError("a2c.batch_boundary=double_step recomputes every batch from "
+                                 "the last update's state; it cannot reuse the rollout graph")
         return self
 
     @property
     def reuses_rollout_graph(self) -> bool:
         if self.reuse_rollout_graph is None:
-            return self.num_envs >= 4 and self.a2c.single_pass
+            return (self.num_envs >= 4 and self.a2c.single_pass
+                    and self.a2c.batch_boundary == "single_step")
         return self.reuse_rollout_graph
 
     @property
@@ -175,6 +184,15 @@ def make_env(config: TrainConfig, num_envs: int, mode: str,
     torch-native simulator keeps its state (CPU simulators ignore it)."""
     env = make(config.scenario, num_envs=num_envs, mode=mode, device=device, **config.env)
     return HeldActions(env, config.decision_interval) if config.decision_interval > 1 else env
+
+
+def make_policy(config: TrainConfig, env: Any) -> NetworkedPolicy:
+    """The run's networked actor-critic for ``env``'s spec and graph, on the CPU (training and
+    evaluation build it here, so a checkpoint always meets the structure it was written from)."""
+    a2c = config.a2c
+    return build_policy(config.algo, env.spec, env.graph, hidden=a2c.hidden,
+                        options=config.protocol, seed=config.seed, init_gain=a2c.init_gain,
+                        lstm_biases=a2c.lstm_biases, rollout_value=a2c.rollout_value)
 
 
 #: env keys naming folders the environment writes into (ATSC network cache, SUMO temp files)

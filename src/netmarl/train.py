@@ -21,9 +21,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from netmarl.algos import build_policy
 from netmarl.algos.a2c import A2CLearner, RolloutBuffer
-from netmarl.algos.policy import Evaluated
+from netmarl.algos.policy import Evaluated, State
 from netmarl.envs.base import SimulatorError
 from netmarl.rollout import run_episodes, uniform_fingerprints
 from netmarl.runconfig import (
@@ -31,6 +30,7 @@ from netmarl.runconfig import (
     TrainConfig,
     default_run_dir,
     make_env,
+    make_policy,
     resolve_device,
     saved_config,
 )
@@ -164,9 +164,7 @@ class Trainer:
         B = cfg.num_envs
         self.env = make_env(cfg, B, "train", self.device)
         spec = self.env.spec
-        self.policy = build_policy(cfg.algo, spec, self.env.graph, hidden=cfg.a2c.hidden,
-                                   options=cfg.protocol, seed=cfg.seed,
-                                   init_gain=cfg.a2c.init_gain).to(self.device)
+        self.policy = make_policy(cfg, self.env).to(self.device)
         self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
                                   cfg.total_steps, seed=cfg.seed,
                                   steps_per_decision=cfg.decision_interval)
@@ -190,6 +188,9 @@ class Trainer:
         self.fp = self._uniform_fp.clone()
         self.first = torch.ones(B, dtype=torch.bool, device=self.device)
         self.state = self.policy.initial_state(B)
+        #: with a2c.batch_boundary=double_step, the next update's start state (the reference
+        #: recomputes from its last recomputation's final state, quirk Q2); else None
+        self.train_start: State | None = None
         self.ep_return = np.zeros(B)
         self.ep_sq = np.zeros(B)
         self.ep_len = np.zeros(B, dtype=np.int64)
@@ -197,7 +198,8 @@ class Trainer:
     def collect(self) -> list[dict[str, Any]]:
         """Fill the buffer with ``T_B`` steps; returns the training episodes that ended."""
         self.state = (self.state[0].detach(), self.state[1].detach())  # truncate BPTT here
-        buf, start_state, ended = self.buffer, self.state, []
+        start_state = self.state if self.train_start is None else self.train_start
+        buf, ended = self.buffer, []
         tracked = []
         for t in range(buf.T):
             if self.config.reuses_rollout_graph:
@@ -220,8 +222,11 @@ class Trainer:
             ended += self._account(host)
         # control steps over all copies (a held decision covers decision_interval of them)
         self.env_steps += buf.T * self.config.num_envs * self.config.decision_interval
-        self._bootstrap = self.policy.bootstrap_value(self.obs, self.fp, self.first,
-                                                      self.state, self.generator)
+        # V(h_{t_B}, fresh a_N) for the step after the batch (ignored where an episode ended)
+        boot = self.policy.act(self.obs, self.fp, self.first, self.state, self.generator)
+        self._bootstrap = boot.value
+        if self.config.a2c.batch_boundary == "double_step":  # the acting state moves on (Q2)
+            self.state = boot.state
         self._start_state = start_state
         self._tracked = _stack_tracked(tracked) if tracked else None
         return ended
@@ -272,6 +277,8 @@ class Trainer:
         with _intra_op_threads(self._update_threads):
             self._last_logs = self.learner.update(batch, self.env_steps, self._tracked)
         self._tracked = None
+        if self.config.a2c.batch_boundary == "double_step":
+            self.train_start = self.learner.recomputed_state
         self._last_logs["lr"] = lr
         self.updates += 1
         if ended and self.config.log_test_episodes:
@@ -361,7 +368,7 @@ class Trainer:
                          "episodes": self.episodes, "wall_s": self.wall_s,
                          "env_restarts": self.env_restarts},
             "rollout": {"obs": self.obs.cpu(), "fp": self.fp.cpu(), "first": self.first.cpu(),
-                        "h": h, "c": c,
+                        "h": h, "c": c, **self._train_start_dict(),
                         "ep_return": torch.from_numpy(self.ep_return.copy()),
                         "ep_sq": torch.from_numpy(self.ep_sq.copy()),
                         "ep_len": torch.from_numpy(self.ep_len.copy())},
@@ -371,6 +378,12 @@ class Trainer:
         if hasattr(self.env, "state_dict"):
             state["env"] = _to_tensors(self.env.state_dict())
         return state
+
+    def _train_start_dict(self) -> dict[str, torch.Tensor]:
+        if self.train_start is None:
+            return {}
+        h, c = (x.detach().cpu() for x in self.train_start)
+        return {"train_h": h, "train_c": c}
 
     def load_state_dict(self, state: dict[str, Any], source: Any = "state") -> None:
         load_policy_state(self.policy, state["policy"], source)
@@ -384,6 +397,8 @@ class Trainer:
         dev = self.device
         self.obs, self.fp, self.first = r["obs"].to(dev), r["fp"].to(dev), r["first"].to(dev)
         self.state = (r["h"].to(dev), r["c"].to(dev))
+        self.train_start = ((r["train_h"].to(dev), r["train_c"].to(dev)) if "train_h" in r
+                            else None)
         self.ep_return, self.ep_sq = r["ep_return"].numpy().copy(), r["ep_sq"].numpy().copy()
         self.ep_len = r["ep_len"].numpy().copy()
         self.generator.set_state(state["generator"])

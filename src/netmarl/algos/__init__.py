@@ -52,7 +52,8 @@ def protocol_class(algo: str) -> type[CommProtocol]:
 
 def build_policy(algo: str, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
                  options: Mapping[str, Any] | None = None, seed: int = 0,
-                 init_gain: float = 1.0) -> NetworkedPolicy:
+                 init_gain: float = 1.0, lstm_biases: int = 1,
+                 rollout_value: str = "same_step") -> NetworkedPolicy:
     """Build the networked actor-critic of ``algo`` for a scenario.
 
     Args:
@@ -64,10 +65,15 @@ def build_policy(algo: str, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
         seed: seeds the weight initialisation.
         init_gain: scale of every orthogonal weight matrix (1: the reference's PyTorch
             branch; sqrt(2): its TensorFlow master); biases stay zero.
+        lstm_biases: bias vectors of the LSTM cell (1; 2 as the reference's ``nn.LSTMCell``,
+            which moves the gates' bias twice as far per RMSprop step).
+        rollout_value: ``"same_step"``, or ``"second_step"`` for the reference's rollout value
+            (quirk Q1, :class:`NetworkedPolicy`).
     """
     cls = protocol_class(algo)
     opts = build(cls.Options, options or {}, where=f"{algo} options")
     comm_graph = graph.k_hop(cls.hops) if cls.hops > 1 else graph
     gen = torch.Generator().manual_seed(seed)
-    ctx = ProtocolContext(spec, comm_graph, hidden=hidden, generator=gen, init_gain=init_gain)
-    return NetworkedPolicy(ctx, cls(ctx, opts))
+    ctx = ProtocolContext(spec, comm_graph, hidden=hidden, generator=gen, init_gain=init_gain,
+                          lstm_biases=lstm_biases)
+    return NetworkedPolicy(ctx, cls(ctx, opts), rollout_value=rollout_value)

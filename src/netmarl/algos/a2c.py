@@ -62,6 +62,18 @@ class A2CConfig(StrictModel):
     hidden: int = Field(64, ge=1, description="width of every layer and of the LSTM")
     init_gain: float = Field(1.0, gt=0, description="scale of the orthogonal initial weights (1: "
                              "the reference's PyTorch branch; 1.414...: its TensorFlow master)")
+    lstm_biases: Literal[1, 2] = Field(
+        1, description="bias vectors of each LSTM cell: 1, or 2 as the reference's nn.LSTMCell "
+        "(the same forward pass; RMSprop moves the gates' bias twice as far and the clip's "
+        "norm counts its gradient twice)")
+    # -- the reference's rollout quirks (docs/algorithms.md, "Reference quirks")
+    rollout_value: Literal["same_step", "second_step"] = Field(
+        "same_step", description="the rollout value from the policy's own LSTM step, or from a "
+        "second step on the same observation (the reference's quirk Q1)")
+    batch_boundary: Literal["single_step", "double_step"] = Field(
+        "single_step", description="double_step: the bootstrap call after a batch advances the "
+        "acting state and the next update recomputes from the previous update's final state "
+        "(the reference's quirk Q2); single_step: one state, stepped once")
     # -- the update rule (defaults: A2C, one pass, n-step returns)
     gae_lambda: float = Field(1.0, ge=0, le=1, description="GAE(lambda); 1 = n-step returns")
     epochs: int = Field(1, ge=1, description="K optimiser passes over each batch")
@@ -225,6 +237,9 @@ class A2CLearner:
         device = next(policy.parameters()).device
         self.weights = spatial_weights(distances, config.coop_gamma).to(device)  # [N, N]
         self._recompute_terms = None
+        #: (h, c) after the last recomputed batch, detached, each [N, B, H] (None after an
+        #: update on the rollout's own graph); the reference starts its next update there (Q2)
+        self.recomputed_state: State | None = None
         self._optimizer_step = self.optimizer.step
         self._tensor_lr = False  # set by enable_compile
         # a 0-d tensor changed in place, so that a schedule does not recompile the loss
@@ -367,13 +382,17 @@ class A2CLearner:
             group["lr"] = torch.tensor(float(group["lr"]))
         self._optimizer_step = torch.compile(self.optimizer.step)
 
-    def recompute(self, batch: Batch) -> Evaluated:
-        """Re-run the batch from its start state (all agents, all steps) with autograd."""
+    def recompute(self, batch: Batch) -> tuple[Evaluated, State]:
+        """Re-run the batch from its start state (all agents, all steps) with autograd.
+
+        Returns the loss inputs and the final ``(h, c)`` (detached, each ``[N, B, H]``).
+        """
         T, B, N = batch.actions.shape
         out = self.policy.unroll(batch.obs, batch.fingerprints, batch.first, batch.start_state)
         chosen, entropy, values = self.policy.evaluate_actions(
             out.hidden, batch.actions.reshape(T * B, N))
-        return Evaluated(chosen, entropy, values, out.aux)
+        h, c = out.state
+        return Evaluated(chosen, entropy, values, out.aux), (h.detach(), c.detach())
 
     def losses(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,
                tracked: Evaluated | None = None
@@ -383,18 +402,20 @@ class A2CLearner:
         Returns the loss terms (with autograd history) and scalar logs.
         """
         if tracked is None and self._recompute_terms is not None:
-            terms, logs = self._recompute_terms(batch, returns, advantages, None,
-                                                self.entropy_coef)
+            terms, logs, final_state = self._recompute_terms(batch, returns, advantages, None,
+                                                             self.entropy_coef)
         else:  # eager: the recomputed batch's per-step weight gradients in one product each
             with deferred_weight_grads(tracked is None):
-                terms, logs = self._loss_tensors(batch, returns, advantages, tracked,
-                                                 self.entropy_coef)
+                terms, logs, final_state = self._loss_tensors(batch, returns, advantages,
+                                                              tracked, self.entropy_coef)
+        self.recomputed_state = final_state
         return terms, {k: float(v) for k, v in logs.items()}
 
     def _loss_tensors(self, batch: Batch, returns: torch.Tensor, advantages: torch.Tensor,
                       tracked: Evaluated | None, entropy_coef: torch.Tensor
-                      ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        """:meth:`losses` on tensors only (what :meth:`enable_compile` compiles).
+                      ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], State | None]:
+        """:meth:`losses` on tensors only (what :meth:`enable_compile` compiles), and the
+        recomputed batch's final state (None with ``tracked``).
 
         Policy term: A2C's ``-log pi(a) A``, or with ``clip_ratio`` PPO's
         ``-min(rho A, clip(rho, 1 - eps, 1 + eps) A)``, ``rho = pi / pi_rollout``; both have
@@ -403,7 +424,7 @@ class A2CLearner:
         """
         cfg = self.config
         T, B, N = batch.actions.shape
-        ev = tracked if tracked is not None else self.recompute(batch)
+        ev, final_state = (tracked, None) if tracked is not None else self.recompute(batch)
         ret = returns.reshape(T * B, N).T  # [N, R]
         adv = advantages.reshape(T * B, N).T
         logs: dict[str, torch.Tensor] = {}
@@ -432,4 +453,4 @@ class A2CLearner:
             terms["imag_loss"] = aux_loss
         logs.update(aux_logs)
         logs["entropy"] = ev.entropy.detach().mean()
-        return terms, logs
+        return terms, logs, final_state

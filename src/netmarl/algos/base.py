@@ -57,16 +57,19 @@ class ProtocolContext:
         init_gain: scale of every orthogonal initial weight (1: the reference's PyTorch branch;
             sqrt(2): its TensorFlow master). Layers built with :meth:`linear` and
             :meth:`lstm_cell` take the generator and the scale from here.
+        lstm_biases: bias vectors of the LSTM cell, 1 or 2 (``StackedLSTMCell``; 2: as
+            ``nn.LSTMCell`` in the reference).
     """
 
     def __init__(self, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
-                 generator: torch.Generator | None = None, init_gain: float = 1.0):
+                 generator: torch.Generator | None = None, init_gain: float = 1.0,
+                 lstm_biases: int = 1):
         if graph.n_agents != spec.n_agents:
             raise ValueError(f"graph has {graph.n_agents} agents, spec has {spec.n_agents}")
         if not (math.isfinite(init_gain) and init_gain > 0):
             raise ValueError(f"init_gain must be a positive finite number, got {init_gain}")
         self.spec, self.graph, self.hidden, self.generator = spec, graph, hidden, generator
-        self.init_gain = init_gain
+        self.init_gain, self.lstm_biases = init_gain, lstm_biases
         self.n_agents, self.obs_dim, self.n_actions = spec.n_agents, spec.obs_dim, spec.n_actions
         index, mask = graph.neighbor_index("ascending")
         self.nbr_index = torch.as_tensor(index)  # [N, D]
@@ -130,7 +133,7 @@ class ProtocolContext:
         """One ``hidden``-wide LSTM cell per agent (``StackedLSTMCell``)."""
         return StackedLSTMCell(self.n_agents, input_size, self.hidden, in_mask,
                                generator=self.generator, input_split=input_split,
-                               gain=self.init_gain)
+                               gain=self.init_gain, biases=self.lstm_biases)
 
     # -- the layers several protocols share
     def state_encoder(self) -> StackedLinear:

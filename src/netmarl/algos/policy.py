@@ -8,9 +8,9 @@ Per agent ``i`` (docs/algorithms.md, items 4 and 5):
 * critic: ``V_i = FC([h_{i,t}, one-hot(a_{j,t}) for j in N_i])`` with the neighbours' *current*
   sampled actions.
 
-Reference quirk Q1 (docs/algorithms.md, "Reference quirks") is fixed: the rollout's value comes
-from the same hidden state as its policy, in one call, instead of a second LSTM step on the same
-observation.
+Reference quirk Q1 (docs/algorithms.md, "Reference quirks") is fixed by default: the rollout's
+value comes from the same hidden state as its policy, in one call, instead of a second LSTM step
+on the same observation; ``rollout_value = "second_step"`` reproduces the quirk.
 
 Shapes: ``T`` steps, ``B`` env copies, ``N`` agents, ``S`` = S_max, ``A`` = A_max, ``H`` hidden.
 Environment-facing tensors are ``[T, B, N, *]``; inside, agent-first ``[N, T*B, *]``.
@@ -85,9 +85,16 @@ class NetworkedPolicy(nn.Module):
         protocol: the algorithm's communication protocol (built on the same ``ctx``).
     """
 
-    def __init__(self, ctx: ProtocolContext, protocol: CommProtocol):
+    def __init__(self, ctx: ProtocolContext, protocol: CommProtocol,
+                 rollout_value: str = "same_step"):
         super().__init__()
+        if rollout_value not in ("same_step", "second_step"):
+            raise ValueError(f"rollout_value must be 'same_step' or 'second_step', got "
+                             f"{rollout_value!r}")
         self.ctx, self.protocol = ctx, protocol
+        #: "second_step": the rollout value (advantages, bootstrap) comes from a second LSTM
+        #: step on the same observation, as the reference's value call (quirk Q1)
+        self.rollout_value = rollout_value
         n, h, a = ctx.n_agents, ctx.hidden, ctx.n_actions
         split = protocol.static_size if protocol.combine == "concat" else None
         self.lstm = ctx.lstm_cell(protocol.lstm_input_size, in_mask=protocol.lstm_in_mask(),
@@ -130,7 +137,7 @@ class NetworkedPolicy(nn.Module):
         return zeros, zeros.clone()
 
     def unroll(self, obs: torch.Tensor, fingerprints: torch.Tensor, first: torch.Tensor,
-               state: State) -> Unrolled:
+               state: State, mask_messages: bool = True) -> Unrolled:
         """Run the trunk over ``T`` steps.
 
         Args:
@@ -138,6 +145,9 @@ class NetworkedPolicy(nn.Module):
             fingerprints: ``[T, B, N, A]`` every agent's policy of the previous step.
             first: ``[T, B]`` bool, True where a step starts an episode (state is zeroed).
             state: ``(h, c)`` before the first step, each ``[N, B, H]``.
+            mask_messages: messages are built from the zeroed state where an episode starts;
+                False builds them from the state before zeroing, as the reference does (its
+                quirk Q3, visible only in its second value step, Q1).
         """
         T, B, N, _ = obs.shape
         if N != self.ctx.n_agents or obs.shape[-1] != self.ctx.obs_dim:
@@ -145,7 +155,7 @@ class NetworkedPolicy(nn.Module):
                              f", got {tuple(obs.shape)}")
         enc = self.protocol.encode(to_agent_first(obs), to_agent_first(fingerprints))
         static_w = self.lstm.weight_ih_blocks[0]
-        static_gates = affine(self.lstm.bias, enc.static, static_w).view(N, T, B, -1)
+        static_gates = affine(self.lstm.gate_bias, enc.static, static_w).view(N, T, B, -1)
         # unbind, not static_gates[:, t]: one backward node stacks the T step gradients, where
         # T selects would each zero-fill and add a gradient of the full [N, T, B, 4H] tensor.
         gate_steps = static_gates.unbind(1)  # T x [N, B, 4H]
@@ -160,11 +170,13 @@ class NetworkedPolicy(nn.Module):
         h, c = state
         hiddens, aux_steps = [], []
         for t in range(T):
+            sent = h
             if always or starts[t]:
                 h, c = h * keep[t], c * keep[t]
             gates = gate_steps[t]
             if self.protocol.dynamic_size:
-                dyn, aux = self.protocol.message({k: v[t] for k, v in extras.items()}, h)
+                dyn, aux = self.protocol.message({k: v[t] for k, v in extras.items()},
+                                                 h if mask_messages else sent)
                 gates = affine(gates, dyn, dyn_w)
                 aux_steps.append(aux)
             h, c = self.lstm(None, (h, c), gates_x=gates)
@@ -212,12 +224,12 @@ class NetworkedPolicy(nn.Module):
             u = u.to(obs.device)
         fn = (self._compiled_step if torch.is_grad_enabled() else self._compiled_act
               ) or self._decide_tensors
-        actions, probs, chosen, value, entropy, h, c, aux = fn(obs, fingerprints, first,
-                                                               state[0], state[1], u)
+        actions, probs, chosen, value, rollout_value, entropy, h, c, aux = fn(
+            obs, fingerprints, first, state[0], state[1], u)
         # probs contiguous: they are the next step's fingerprints, and a compiled step
         # specialises on input strides (a view here would double its compilations)
         step = ActStep(actions.T.contiguous(), probs.transpose(0, 1).contiguous(),
-                       chosen.detach().T, value.detach().T, (h, c))  # state keeps its graph
+                       chosen.detach().T, rollout_value.T, (h, c))  # state keeps its graph
         return step, Evaluated(chosen, entropy, value, aux)
 
     def _decide_tensors(self, obs: torch.Tensor, fingerprints: torch.Tensor,
@@ -226,8 +238,10 @@ class NetworkedPolicy(nn.Module):
         """One step on tensors only (what :meth:`compile` compiles).
 
         ``u [N, B, 1]`` uniforms for inverse-CDF sampling, or None for the arg-max. Returns
-        ``actions [N, B]``, ``probs [N, B, A]``, ``log_prob, value, entropy [N, B]``, the new
-        ``h, c [N, B, H]`` and the protocol's auxiliary outputs of this step.
+        ``actions [N, B]``, ``probs [N, B, A]``, ``log_prob, value, rollout_value, entropy
+        [N, B]`` (``value`` keeps its graph for the losses; ``rollout_value``, detached, is the
+        one stored for the advantages), the new ``h, c [N, B, H]`` and the protocol's
+        auxiliary outputs of this step.
         """
         out = self.unroll(obs[None], fingerprints[None], first[None], (h, c))
         logp = self.log_probs(out.hidden)  # [N, B, A]
@@ -242,7 +256,13 @@ class NetworkedPolicy(nn.Module):
         chosen = logp.gather(-1, actions[..., None]).squeeze(-1)  # [N, B]
         entropy = _entropy(logp.exp() if torch.is_grad_enabled() else probs, logp)
         h_new, c_new = out.state
-        return (actions, probs, chosen, value, entropy, h_new, c_new,
+        rollout_value = value.detach()
+        if self.rollout_value == "second_step":  # quirk Q1: the state has consumed obs once
+            with torch.no_grad():
+                again = self.unroll(obs[None], fingerprints[None], first[None], out.state,
+                                    mask_messages=False)
+                rollout_value = self.values(again.hidden, actions.T)
+        return (actions, probs, chosen, value, rollout_value, entropy, h_new, c_new,
                 {k: v[0] for k, v in out.aux.items()})
 
     @torch.no_grad()
@@ -266,12 +286,3 @@ class NetworkedPolicy(nn.Module):
         "training recomputation", docs/algorithms.md, item 12) and gives the same gradients.
         """
         return self._decide(obs, fingerprints, first, state, generator, greedy=False)
-
-    @torch.no_grad()
-    def bootstrap_value(self, obs: torch.Tensor, fingerprints: torch.Tensor,
-                        first: torch.Tensor, state: State,
-                        generator: torch.Generator | None = None) -> torch.Tensor:
-        """``V(h_{t_B}, fresh a_N)`` for the step after a batch, ``[B, N]``, without moving
-        the rollout state (the reference's double step at batch boundaries, Q2, is avoided;
-        docs/algorithms.md, item 7)."""
-        return self.act(obs, fingerprints, first, state, generator).value

@@ -134,15 +134,23 @@ class StackedLSTMCell(nn.Module):
     """N independent LSTM cells (gate order i, f, g, o as ``nn.LSTMCell``).
 
     ``x [N, R, in]``, ``(h, c) [N, R, H]`` -> ``(h', c') [N, R, H]``. Input and recurrent
-    weights are orthogonal (scale ``gain``, 1 by default) and both biases zero, as the
+    weights are orthogonal (scale ``gain``, 1 by default) and the biases zero, as the
     reference (docs/algorithms.md, item 1).
+
+    ``biases`` is how many bias vectors the gates add: 1 (``bias``), or 2 (``bias`` and
+    ``bias_hh``) as ``nn.LSTMCell``'s ``bias_ih`` and ``bias_hh``. The forward pass is the same
+    (only their sum enters the gates), the training is not: each of the two gets the gates'
+    whole bias gradient, so RMSprop moves their sum twice as far per update and the joint
+    gradient norm counts that gradient twice (docs/algorithms.md, "Reference learner").
     """
 
     def __init__(self, n_agents: int, input_size: int, hidden_size: int,
                  in_mask: torch.Tensor | None = None,
                  generator: torch.Generator | None = None, input_split: int | None = None,
-                 gain: float = 1.0):
+                 gain: float = 1.0, biases: int = 1):
         super().__init__()
+        if biases not in (1, 2):
+            raise ValueError(f"an LSTM cell has 1 or 2 bias vectors, got biases={biases}")
         self.n_agents, self.input_size, self.hidden_size = n_agents, input_size, hidden_size
         init = orthogonal_stack(n_agents, input_size, 4 * hidden_size, in_mask, gain=gain,
                                 generator=generator)  # [N, in, 4H]
@@ -157,8 +165,14 @@ class StackedLSTMCell(nn.Module):
             _freeze_padding(block, None, None if in_mask is None else in_mask[:, a:b], None)
         self.weight_hh = nn.Parameter(orthogonal_stack(n_agents, hidden_size, 4 * hidden_size,
                                                        gain=gain, generator=generator))
-        # nn.LSTMCell has two biases; their sum is all that matters, both start at zero.
-        self.bias = nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size))
+        self.bias = nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size))  # [N, 1, 4H]
+        self.bias_hh = (nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size)) if biases == 2
+                        else None)
+
+    @property
+    def gate_bias(self) -> torch.Tensor:
+        """The bias the gates add, ``[N, 1, 4H]``: ``bias`` (+ ``bias_hh`` with two)."""
+        return self.bias if self.bias_hh is None else self.bias + self.bias_hh
 
     @property
     def weight_ih(self) -> torch.Tensor:
@@ -167,7 +181,7 @@ class StackedLSTMCell(nn.Module):
 
     def input_gates(self, x: torch.Tensor) -> torch.Tensor:
         """The input part of the gates, ``[N, R, 4H]``; may be precomputed for many steps."""
-        return affine(self.bias, x, self.weight_ih)
+        return affine(self.gate_bias, x, self.weight_ih)
 
     def forward(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor],
                 gates_x: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
