@@ -6,6 +6,7 @@ Subprocess tests run the real ``python -m netmarl.cli`` so that a kill is a real
 
 from __future__ import annotations
 
+import hashlib
 import os
 import random
 import signal
@@ -105,8 +106,9 @@ def lock_holder(run: RunDir) -> int | None:
     return None
 
 
-def tiny_run(tmp_path: Path, name: str = "run", steps: int = 120, **extra: object) -> Path:
-    cfg = resolve_config("cacc_catchup", "neurcomm",
+def tiny_run(tmp_path: Path, name: str = "run", steps: int = 120, algo: str = "neurcomm",
+             **extra: object) -> Path:
+    cfg = resolve_config("cacc_catchup", algo,
                          {**TINY_OVERRIDES, "total_steps": steps, **extra})
     return train(cfg, tmp_path / name, progress=False)
 
@@ -343,8 +345,13 @@ def test_checkpoint_of_another_model_is_one_line(tmp_path, capsys):
     foreign = RunDir(train(other, tmp_path / "other", progress=False)).latest_checkpoint()
     code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
                            "--checkpoint", str(foreign))
-    assert_one_line_error(code, err, f"checkpoint {foreign} does not fit this run's model",
-                          "Missing key(s)")
+    assert_one_line_error(code, err, f"checkpoint {foreign} belongs to another run",
+                          "algo 'ia2c' in the checkpoint vs 'neurcomm' in the run")
+    wider = RunDir(tiny_run(tmp_path, "wider", steps=60, **{"env.n_vehicles": 6}))
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(wider.latest_checkpoint()))
+    assert_one_line_error(code, err, "does not fit this run's model", "size mismatch")
+    assert not (mine.eval_dir / "summary.json").exists()
     torch.save({"policy": {}}, tmp_path / "bare.pt")
     code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
                            "--checkpoint", str(tmp_path / "bare.pt"))
@@ -352,6 +359,39 @@ def test_checkpoint_of_another_model_is_one_line(tmp_path, capsys):
     (mine.checkpoint_dir / "ckpt_0000000090.pt").write_bytes(foreign.read_bytes())
     code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120", "--run-dir", str(mine.path))
     assert_one_line_error(code, err, "ckpt_0000000090.pt does not fit this run's model")
+
+
+def test_checkpoint_of_another_scenario_or_protocol_is_refused(tmp_path, capsys):
+    """Same algorithm and shapes, another scenario or protocol setting: the policy would load,
+    so the run record in the checkpoint is what refuses it (nothing is written)."""
+    mine = RunDir(tiny_run(tmp_path, "mine", steps=60))
+    slowdown = resolve_config("cacc_slowdown", "neurcomm", {**TINY_OVERRIDES, "total_steps": 60})
+    other = RunDir(train(slowdown, tmp_path / "slowdown", progress=False))
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(other.latest_checkpoint()))
+    assert_one_line_error(code, err, "belongs to another run", str(mine.path),
+                          "scenario 'cacc_slowdown' in the checkpoint vs 'cacc_catchup'")
+    assert not (mine.eval_dir / "summary.json").exists()
+
+    relu = RunDir(tiny_run(tmp_path, "relu", steps=60, algo="commnet"))
+    tanh = RunDir(tiny_run(tmp_path, "tanh", steps=60, algo="commnet",
+                           **{"protocol.activation": "tanh"}))
+    code, _, err = run_cli(capsys, "evaluate", str(relu.path), "--episodes", "1",
+                           "--checkpoint", str(tanh.latest_checkpoint()))
+    assert_one_line_error(code, err, "protocol.activation 'tanh' in the checkpoint vs 'relu'")
+
+    legacy = other.load_checkpoint()  # written before checkpoints carried their run
+    del legacy["run"]
+    torch.save(legacy, tmp_path / "loose.pt")
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(tmp_path / "loose.pt"))
+    assert_one_line_error(code, err, "records no run")
+    torch.save(legacy, other.latest_checkpoint())  # its own folder's config.yaml tells
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(other.latest_checkpoint()))
+    assert_one_line_error(code, err, "scenario 'cacc_slowdown' in the checkpoint")
+    code, _, err = run_cli(capsys, "evaluate", str(other.path), "--episodes", "1")
+    assert code == 0, err
 
 
 @pytest.mark.parametrize("content, needle", [
@@ -774,7 +814,8 @@ def test_evaluate_names_its_checkpoint_and_the_ones_it_skipped(tmp_path, capsys)
     assert f"skipped unreadable checkpoint {newest.name}" in err
     assert f"of {older.name} (step 60)" in out
     summary = load_yaml(str(run.eval_dir / "summary.json"))  # JSON is YAML
-    assert summary["checkpoint"] == older.name and summary["trained_steps"] == 60
+    assert summary["checkpoint"] == str(older) and summary["trained_steps"] == 60
+    assert summary["checkpoint_sha256"] == hashlib.sha256(older.read_bytes()).hexdigest()
 
 
 @pytest.mark.parametrize("command", ["report", "plot"])

@@ -139,7 +139,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if "mixed_mean_reward" in summary:
             extra += f", mixed: {summary['mixed_mean_reward']:.2f}"
         extra += ")"
-    where = (f" of {summary['checkpoint']} (step {summary['trained_steps']:,})"
+    where = (f" of {Path(summary['checkpoint']).name} (step {summary['trained_steps']:,})"
              if "checkpoint" in summary else "")
     if args.controller:
         from netmarl.baselines import CONTROLLER_NOTES

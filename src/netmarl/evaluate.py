@@ -1,7 +1,8 @@
 """Frozen-policy evaluation on held-out seeds and the paper's metrics (docs/algorithms.md,
 "Evaluation").
 
-``evaluate(run_dir)`` loads the run's config and newest checkpoint, plays one test-mode episode
+``evaluate(run_dir)`` loads the run's config and newest checkpoint (refusing a checkpoint of
+another scenario, algorithm, protocol setting or model size), plays one test-mode episode
 per seed (default 2000, 2010, ..., 2490: the reference's 50 evaluation seeds), CACC with arg-max
 actions and ATSC with sampled actions (the reference's on-policy test policy), and writes to
 ``<run_dir>/eval/``:
@@ -11,7 +12,8 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 * ``summary.json``: mean and std over episodes of the per-step global reward (Table 1's R-bar),
   for CACC also the same policy's sampled and mixed read-outs on the same seeds
   (``sampled_*``, ``mixed_*``), and for ATSC the time-averaged queue, speed and intersection
-  delay and the mean trip delay (Table 2);
+  delay and the mean trip delay (Table 2); and what was evaluated: the checkpoint's path,
+  its step (``trained_steps``) and its SHA-256 (``checkpoint_sha256``);
 * CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step; ATSC
   ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip); columns in
   docs/environments.md, "CACC: recorded metrics" and "ATSC: recorded metrics".
@@ -20,6 +22,7 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import platform
 import sys
@@ -113,7 +116,13 @@ def traffic_summary(traffic: list[dict[str, Any]], trips: list[dict[str, Any]]
 def load_run(run_dir: Path, checkpoint: str | None = None
              ) -> tuple[Any, Any, int, dict[str, Any], Path]:
     """Run folder, config, trained steps, checkpoint state and the checkpoint's path (the
-    newest checkpoint that loads unless ``checkpoint`` names one)."""
+    newest checkpoint that loads unless ``checkpoint`` names one).
+
+    Raises:
+        CheckpointError: the checkpoint is not a training state, or it belongs to another run
+            (another scenario, algorithm or protocol setting; one line naming the first
+            difference; see :func:`check_checkpoint_belongs`).
+    """
     from netmarl.runconfig import TrainConfig
     from netmarl.runs import CheckpointError, RunDir
 
@@ -122,7 +131,7 @@ def load_run(run_dir: Path, checkpoint: str | None = None
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
     cfg = build(TrainConfig, run.read_config(), where=str(run.config_path))
     if checkpoint is not None:
-        state, source = run.load_checkpoint(checkpoint), Path(checkpoint)
+        state, source = run.load_checkpoint(checkpoint), Path(checkpoint).resolve()
     else:
         loaded = run.load_latest_valid()
         if loaded is None:
@@ -137,7 +146,66 @@ def load_run(run_dir: Path, checkpoint: str | None = None
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"checkpoint {source} is not a netmarl training checkpoint "
                               f"(no {err})") from None
+    check_checkpoint_belongs(state, source, cfg, run.path)
     return run, cfg, steps, state, source
+
+
+def _recorded_run(state: dict[str, Any], source: Path) -> dict[str, Any] | None:
+    """The run a checkpoint says it belongs to: its ``run`` record, or for a checkpoint
+    written before checkpoints carried one, the ``config.yaml`` of the run folder whose
+    ``checkpoints/`` holds it; None if neither says."""
+    from netmarl.runconfig import TrainConfig, run_identity
+    from netmarl.runs import RunDir
+
+    if isinstance(state.get("run"), dict):
+        return state["run"]
+    if source.parent.name != "checkpoints":
+        return None
+    owner = RunDir(source.parent.parent)
+    try:
+        return run_identity(build(TrainConfig, owner.read_config()))
+    except ValueError:  # no config there, or one that no longer validates
+        return None
+
+
+def check_checkpoint_belongs(state: dict[str, Any], source: Path, cfg: Any,
+                             run_path: Path) -> None:
+    """Refuse a checkpoint of another run: its scenario, algorithm or protocol settings must
+    equal the run's, so that its score is never filed under a run it does not belong to
+    (docs/reliability.md). The parameter shapes are checked when the policy loads it.
+
+    Raises:
+        CheckpointError: one line naming the first difference, or saying the checkpoint
+            records no run at all.
+    """
+    from netmarl.runconfig import run_identity
+    from netmarl.runs import CheckpointError
+
+    recorded = _recorded_run(state, source)
+    if recorded is None:
+        raise CheckpointError(f"checkpoint {source} records no run (no 'run' entry and no "
+                              "config.yaml beside its checkpoints/ folder), so it cannot be "
+                              f"filed under {run_path}")
+    expected = run_identity(cfg)
+    diffs = [f"{key} {recorded.get(key)!r} in the checkpoint vs {expected[key]!r} in the run"
+             for key in ("scenario", "algo") if recorded.get(key) != expected[key]]
+    if not diffs:  # the same algorithm: the same option names
+        theirs, ours = recorded.get("protocol") or {}, expected["protocol"]
+        diffs = [f"protocol.{key} {theirs.get(key)!r} in the checkpoint vs {ours.get(key)!r} "
+                 "in the run" for key in sorted(set(theirs) | set(ours))
+                 if theirs.get(key) != ours.get(key)]
+    if diffs:
+        raise CheckpointError(f"checkpoint {source} belongs to another run than {run_path}: "
+                              + "; ".join(diffs))
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, as hex (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
@@ -169,7 +237,8 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     results, traffic, trips = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs,
                                    record, generator, decision_interval=cfg.decision_interval)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
-            "trained_steps": trained_steps, "checkpoint": source.name,
+            "trained_steps": trained_steps, "checkpoint": str(source),
+            "checkpoint_sha256": file_sha256(source),
             "decision_interval": cfg.decision_interval}
     if platoon:  # the same policy sampled (torch seed 0) and mixed, beside the arg-max
         for name, how in (("sampled", {"greedy": False}), ("mixed", {"mixed": True})):

@@ -24,7 +24,7 @@ from netmarl.envs.hold import HeldActions
 from netmarl.presets import PAPER, load_preset
 
 __all__ = ["TrainConfig", "RESUMABLE_KEYS", "resolve_config", "resolve_device", "make_env",
-           "default_run_dir", "saved_config"]
+           "default_run_dir", "saved_config", "run_identity"]
 
 #: config keys a resumed run may change: the budget, fault tolerance, and settings that change
 #: neither the training data nor its random streams (test-episode logging, compilation)
@@ -210,3 +210,16 @@ def saved_config(run: Any) -> dict[str, Any]:
         return TrainConfig.model_validate(raw).model_dump(mode="json")
     except ValueError:  # not valid any more: compare as written, the check names the keys
         return raw
+
+
+def run_identity(config: TrainConfig) -> dict[str, Any]:
+    """What a checkpoint must share with a run to be filed under it: the scenario, the
+    algorithm and its protocol settings (defaults filled in, so a default given explicitly
+    matches one left out). Written into every checkpoint as ``run``; the parameter shapes
+    are checked against the model itself (:func:`netmarl.evaluate.load_run`)."""
+    from netmarl.algos import protocol_class
+
+    options = build(protocol_class(config.algo).Options, config.protocol,
+                    where=f"protocol ({config.algo})")
+    return {"scenario": config.scenario, "algo": config.algo,
+            "protocol": options.model_dump(mode="json")}

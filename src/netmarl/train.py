@@ -32,6 +32,7 @@ from netmarl.runconfig import (
     default_run_dir,
     make_env,
     resolve_device,
+    run_identity,
     saved_config,
 )
 from netmarl.runs import CheckpointError, CsvLog, RunDir, RunDirError, ScalarLog, upgrade_csv_header
@@ -367,6 +368,7 @@ class Trainer:
                         "ep_len": torch.from_numpy(self.ep_len.copy())},
             "generator": self.generator.get_state(),
             "episode_seeds": torch.from_numpy(self.env.episode_seeds),
+            "run": run_identity(self.config),  # checked when evaluated under a run
         }
         if hasattr(self.env, "state_dict"):
             state["env"] = _to_tensors(self.env.state_dict())
