@@ -818,6 +818,114 @@ def test_evaluate_names_its_checkpoint_and_the_ones_it_skipped(tmp_path, capsys)
     assert summary["checkpoint_sha256"] == hashlib.sha256(older.read_bytes()).hexdigest()
 
 
+#: ``netmarl ARGS`` that SIGKILLs itself in the middle of writing eval/: ``write`` after half
+#: of traffic.csv is written, ``rename`` right after the previous eval/ is renamed aside
+KILLED_EVALUATE = ("import os, signal, sys\n"
+                   "import netmarl.evaluate as ev\n"
+                   "mode = sys.argv[1]\n"
+                   "real_rows, real_rename = ev.write_rows, os.rename\n"
+                   "def write_rows(path, rows):\n"
+                   "    if mode == 'write' and path.name == 'traffic.csv':\n"
+                   "        real_rows(path, rows[: len(rows) // 2])\n"
+                   "        os.kill(os.getpid(), signal.SIGKILL)\n"
+                   "    real_rows(path, rows)\n"
+                   "def rename(src, dst):\n"
+                   "    real_rename(src, dst)\n"
+                   "    if mode == 'rename' and os.path.basename(src) == 'eval':\n"
+                   "        os.kill(os.getpid(), signal.SIGKILL)\n"
+                   "ev.write_rows, os.rename = write_rows, rename\n"
+                   "from netmarl.cli import main\n"
+                   "sys.exit(main(sys.argv[2:]))\n")
+
+
+def eval_files(run: RunDir) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(run.eval_dir.iterdir())}
+
+
+@pytest.mark.parametrize("moment", ["write", "rename"])
+def test_kill_9_during_evaluate_leaves_the_previous_evaluation_whole(tmp_path, capsys, moment):
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "3")
+    assert code == 0, err
+    before = eval_files(run)
+    proc = spawn([sys.executable, "-c", KILLED_EVALUATE, moment, "evaluate", str(run.path),
+                  "--episodes", "2"])
+    proc.communicate(timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    if moment == "write":  # the new files were only ever in a folder beside eval/
+        assert eval_files(run) == before
+    else:  # killed between the two renames: eval/ is missing, never mixed
+        assert not run.eval_dir.exists()
+        code, out, err = run_cli(capsys, "report", str(tmp_path), "--out",
+                                 str(tmp_path / "report.md"))
+        assert code == 0 and "not evaluated" in (tmp_path / "report.md").read_text()
+    assert [p.name for p in run.path.glob(".tmp-eval.*")]  # the killed write's leftovers
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "2")
+    assert code == 0, err
+    assert not list(run.path.glob(".tmp-eval.*"))  # cleaned up by the next evaluation
+    summary = load_yaml(str(run.eval_dir / "summary.json"))
+    traffic_rows = len((run.eval_dir / "traffic.csv").read_text().splitlines()) - 1
+    assert summary["episodes"] == 2 and summary["rows"]["traffic.csv"] == traffic_rows
+    assert len((run.eval_dir / "episodes.csv").read_text().splitlines()) == 3
+
+
+def test_an_eval_folder_whose_files_disagree_is_refused(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    assert run_cli(capsys, "evaluate", str(run.path), "--episodes", "3")[0] == 0
+    good = eval_files(run)
+    torn = {  # each as a kill -9 of an evaluate that wrote file by file would leave it
+        "traffic.csv": good["traffic.csv"][: len(good["traffic.csv"]) // 3],
+        "episodes.csv": b"\n".join(good["episodes.csv"].split(b"\n")[:2]) + b"\n",
+    }
+    for name, needle in (("traffic.csv", "traffic.csv"), ("episodes.csv", "episodes.csv has 1")):
+        for path, data in good.items():
+            (run.eval_dir / path).write_bytes(data)
+        (run.eval_dir / name).write_bytes(torn[name])
+        for command in ("report", "plot"):
+            out = tmp_path / f"out-{command}"
+            code, _, err = run_cli(capsys, command, str(tmp_path), "--out", str(out))
+            assert_one_line_error(code, err, str(run.eval_dir), needle, "evaluate the run again")
+    (run.eval_dir / "summary.json").unlink()  # results files without their summary
+    code, _, err = run_cli(capsys, "report", str(tmp_path), "--out", str(tmp_path / "r.md"))
+    assert_one_line_error(code, err, "without a summary.json")
+
+
+def test_report_plot_and_export_write_temp_names_and_rename(tmp_path, capsys, monkeypatch):
+    from matplotlib.figure import Figure
+
+    import netmarl.experiments.collect as collect
+
+    run = RunDir(tiny_run(tmp_path, "runs/r", steps=60))
+    assert run_cli(capsys, "evaluate", str(run.path), "--episodes", "2")[0] == 0
+
+    def dies_half_way(self, fname, **kwargs):
+        Path(fname).write_bytes(b"")  # a file begun under its (temp) name, then a crash
+        raise OSError("disk went away")
+
+    monkeypatch.setattr(Figure, "savefig", dies_half_way)
+    code, _, err = run_cli(capsys, "plot", str(tmp_path / "runs"), "--out", str(tmp_path / "f"))
+    assert code == 2 and "disk went away" in err
+    assert not [p for p in (tmp_path / "f").iterdir()]  # no empty PNG under any name
+
+    real_writer = collect.csv.DictWriter
+
+    class DiesAfterTheHeader(real_writer):
+        def writerows(self, rows):
+            raise OSError("disk went away")
+
+    monkeypatch.setattr(collect.csv, "DictWriter", DiesAfterTheHeader)
+    code, _, err = run_cli(capsys, "report", str(tmp_path / "runs"), "--out",
+                           str(tmp_path / "report.md"), "--export-csv", str(tmp_path / "csv"))
+    assert code == 2 and "disk went away" in err
+    assert not list((tmp_path / "csv").iterdir()) and not (tmp_path / "report.md").exists()
+    monkeypatch.undo()
+    code, _, err = run_cli(capsys, "report", str(tmp_path / "runs"), "--out",
+                           str(tmp_path / "report.md"), "--export-csv", str(tmp_path / "csv"))
+    assert code == 0, err
+    assert (tmp_path / "csv" / "runs.csv").read_text().count("\n") == 2
+    assert not list(tmp_path.rglob(".tmp-*"))
+
+
 @pytest.mark.parametrize("command", ["report", "plot"])
 def test_report_and_plot_on_a_root_without_runs(tmp_path, capsys, monkeypatch, command):
     monkeypatch.chdir(tmp_path)

@@ -41,9 +41,12 @@ from netmarl.envs import make, scenario_entry
 from netmarl.envs.hold import HeldActions
 from netmarl.rollout import EpisodeResult, run_episodes
 
-__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows"]
+__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows", "check_evaluation",
+           "read_evaluation", "EvaluationError"]
 
 DEFAULT_SEEDS = tuple(range(2000, 2500, 10))
+#: the files of an ``eval/`` folder
+RESULT_FILES = ("summary.json", "episodes.csv", "traffic.csv", "trip.csv")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -302,21 +305,28 @@ def write_evaluation(eval_dir: Path, meta: dict[str, Any], env_overrides: dict[s
                      results: list[EpisodeResult], traffic: list[dict[str, Any]],
                      trips: list[dict[str, Any]], cacc_traffic: bool, wall_s: float
                      ) -> dict[str, Any]:
-    """Write ``episodes.csv``, the traffic series and ``summary.json`` into ``eval_dir``."""
-    eval_dir.mkdir(parents=True, exist_ok=True)
+    """Write ``episodes.csv``, the traffic series and ``summary.json`` as one new ``eval_dir``.
+
+    The files are written into a folder beside ``eval_dir`` that then replaces it as a whole
+    (:func:`netmarl.runs.replaced_folder`): a kill leaves the previous evaluation complete,
+    never new files beside old ones. ``summary.json`` records each file's row count
+    (``rows``), which :func:`check_evaluation` compares when the folder is read.
+    """
+    from netmarl.runs import replaced_folder
+
     scenario = meta["scenario"]
-    write_rows(eval_dir / "episodes.csv", [
+    files: dict[str, list[dict[str, Any]]] = {"episodes.csv": [
         {"episode_seed": r.seed, "steps": r.steps, "mean_reward": r.mean_reward,
-         "std_reward": r.std_reward, "collided": r.collided} for r in results])
+         "std_reward": r.std_reward, "collided": r.collided} for r in results]}
     if cacc_traffic:
         # one recorded frame per decision (a held decision spans decision_interval steps)
         dt = make(scenario, **env_overrides).spec.control_interval * meta.get(
             "decision_interval", 1)
-        write_rows(eval_dir / "traffic.csv", _cacc_traffic_rows(results, dt))
+        files["traffic.csv"] = _cacc_traffic_rows(results, dt)
     if traffic:
-        write_rows(eval_dir / "traffic.csv", traffic)
+        files["traffic.csv"] = traffic
     if trips:
-        write_rows(eval_dir / "trip.csv", trips)
+        files["trip.csv"] = trips
     means = np.array([r.mean_reward for r in results])
     summary = {
         **meta, "episodes": len(results),
@@ -324,11 +334,124 @@ def write_evaluation(eval_dir: Path, meta: dict[str, Any], env_overrides: dict[s
         "mean_reward": float(means.mean()), "std_reward": float(means.std()),
         "collisions": int(sum(r.collided for r in results)),
         **traffic_summary(traffic, trips),
+        "rows": {name: len(rows) for name, rows in files.items()},
         "wall_s": round(wall_s, 2),
         "versions": _versions(),
     }
-    (eval_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with replaced_folder(eval_dir) as new:
+        for name, rows in files.items():
+            write_rows(new / name, rows)
+        (new / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+class EvaluationError(ValueError):
+    """An ``eval/`` folder whose files disagree with each other (a torn evaluation)."""
+
+
+def _csv_seeds(path: Path) -> tuple[int, list[int]] | None:
+    """``(rows, episode seeds in row order)`` of a results CSV, or None if it is missing.
+
+    Raises:
+        EvaluationError: a row with fewer or more cells than the header (a cut last line).
+    """
+    try:
+        fh = open(path, newline="", encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    with fh:
+        reader = csv.reader(fh)
+        header = next(reader, [])
+        column = header.index("episode_seed") if "episode_seed" in header else None
+        seeds, rows = [], 0
+        for line, row in enumerate(reader, start=2):
+            if len(row) != len(header):
+                raise EvaluationError(f"{path} line {line} has {len(row)} of {len(header)} "
+                                      "cells (a torn write); evaluate the run again")
+            rows += 1
+            if column is not None:
+                seeds.append(int(float(row[column])))
+    return rows, seeds
+
+
+def check_evaluation(eval_dir: Path, summary: dict[str, Any]) -> None:
+    """Refuse an ``eval/`` whose files disagree with its ``summary.json``: every file the
+    summary counts (``rows``) must be there with that many rows, ``episodes.csv`` must list
+    the summary's episodes and seeds (``eval_seeds``), the traffic and trip files no other
+    seeds (traffic every one), and no row may be cut short. An evaluation written before the
+    counts existed is checked by its seeds.
+
+    Raises:
+        EvaluationError: one line naming the file and what disagrees.
+    """
+    seeds = summary.get("eval_seeds")
+    seeds = None if seeds is None else [int(s) for s in seeds]
+    counts = summary.get("rows", {})
+    where = f"{eval_dir}: "
+    again = "; evaluate the run again"
+    for name in ("episodes.csv", "traffic.csv", "trip.csv"):
+        found = _csv_seeds(eval_dir / name)
+        if found is None:
+            if name in counts:
+                raise EvaluationError(where + f"{name} is missing, summary.json counts "
+                                      f"{counts[name]} rows in it" + again)
+            continue
+        rows, file_seeds = found
+        if name in counts and rows != counts[name]:
+            raise EvaluationError(where + f"{name} has {rows} rows, summary.json says "
+                                  f"{counts[name]}" + again)
+        if name == "episodes.csv" and "episodes" in summary and rows != summary["episodes"]:
+            raise EvaluationError(where + f"episodes.csv has {rows} episodes, summary.json "
+                                  f"{summary['episodes']}" + again)
+        if seeds is None:
+            continue
+        if name == "episodes.csv" and file_seeds != seeds:
+            raise EvaluationError(where + f"episodes.csv has the seeds {_seed_span(file_seeds)}"
+                                  f", summary.json {_seed_span(seeds)}" + again)
+        extra = sorted(set(file_seeds) - set(seeds))
+        lacking = sorted(set(seeds) - set(file_seeds)) if name == "traffic.csv" else []
+        if extra or lacking:
+            what = (f"episode seed {extra[0]}, which summary.json does not list" if extra
+                    else f"no rows for episode seed {lacking[0]}")
+            raise EvaluationError(where + f"{name} has {what}" + again)
+
+
+def read_evaluation(eval_dir: Path) -> dict[str, Any] | None:
+    """The ``summary.json`` of an ``eval/`` folder after :func:`check_evaluation`; None if the
+    folder holds no results (never evaluated).
+
+    Raises:
+        EvaluationError: results files without a readable ``summary.json``, or files that
+            disagree (one line).
+    """
+    present = [n for n in RESULT_FILES if (eval_dir / n).is_file()]
+    if not present:
+        return None
+    try:
+        summary = json.loads((eval_dir / "summary.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise EvaluationError(f"{eval_dir}: {', '.join(present)} without a summary.json (a "
+                              "torn evaluation); evaluate the run again") from None
+    except (OSError, ValueError) as err:
+        raise EvaluationError(f"{eval_dir}/summary.json is unreadable ({_first_line(err)}); "
+                              "evaluate the run again") from None
+    if not isinstance(summary, dict):
+        raise EvaluationError(f"{eval_dir}/summary.json holds no mapping; evaluate the run "
+                              "again")
+    check_evaluation(eval_dir, summary)
+    return summary
+
+
+def _first_line(err: BaseException) -> str:
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
+
+
+def _seed_span(seeds: list[int]) -> str:
+    """``2000..2490 (50)``, a short form of a seed list for messages."""
+    if not seeds:
+        return "none"
+    return f"{seeds[0]}..{seeds[-1]} ({len(seeds)})" if len(seeds) > 1 else str(seeds[0])
 
 
 def _versions() -> dict[str, str]:

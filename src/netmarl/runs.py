@@ -51,11 +51,14 @@ import yaml
 __all__ = [
     "CheckpointError",
     "CsvLog",
+    "FileLock",
     "LoadedCheckpoint",
     "RunDir",
     "RunDirError",
     "RunLockedError",
     "ScalarLog",
+    "replaced_file",
+    "replaced_folder",
     "resolve_under",
     "upgrade_csv_header",
     "rng_state",
@@ -167,6 +170,86 @@ def _atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
         tmp.unlink(missing_ok=True)
         raise
     _fsync_dir(path.parent)
+
+
+@contextlib.contextmanager
+def replaced_file(path: str | Path) -> Iterator[Path]:
+    """A temp path beside ``path`` (same suffix, so tools that pick a format by the suffix
+    still do) for the block to write; renamed over ``path`` when the block ends, removed if it
+    raises. A kill leaves the old file or the whole new one under the final name, never a
+    part of one (only a ``.tmp-*`` leftover beside it).
+
+    Example:
+        ``with replaced_file(out / "fig.png") as tmp: figure.savefig(tmp)``
+    """
+    path = Path(path)
+    fd, name = tempfile.mkstemp(prefix=_TMP_PREFIX + path.stem + ".", suffix=path.suffix,
+                                dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _aside_name(folder: Path) -> str:
+    return f"{_TMP_PREFIX}{folder.name}.old"
+
+
+def _restore_or_clean(target: Path) -> None:
+    """Undo what a killed :func:`replaced_folder` left: a previous folder set aside while
+    ``target`` is missing goes back into place; every other leftover is deleted."""
+    parent = target.parent
+    aside = parent / _aside_name(target)
+    if aside.is_dir() and not target.exists():
+        os.rename(aside, target)
+    for leftover in parent.glob(f"{_TMP_PREFIX}{target.name}.*"):
+        shutil.rmtree(leftover, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def replaced_folder(target: str | Path) -> Iterator[Path]:
+    """A new empty folder beside ``target`` for the block to fill; when the block ends it
+    takes ``target``'s place as a whole, so readers see the previous folder complete until
+    then and the new one complete after (docs/reliability.md).
+
+    POSIX cannot rename a folder over a non-empty one, so the previous folder is renamed
+    aside (``.tmp-<name>.old``), the new one renamed in, then the old one deleted; a kill
+    between the two renames leaves ``target`` missing, never mixed, and the next call puts the
+    set-aside folder back before anything else. Writers of one ``target`` take turns on an
+    ``flock`` (``.<name>.lock`` beside it), so a writer never deletes another's folder.
+
+    Raises:
+        Whatever the block raises (its new folder is then deleted, ``target`` untouched).
+    """
+    target = Path(target)
+    parent = target.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(parent / f".{target.name}.lock")
+    lock.acquire(wait=True)
+    try:
+        _restore_or_clean(target)
+        new = Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{target.name}.new-", dir=parent))
+        try:
+            yield new
+            for file in new.iterdir():
+                with open(file, "rb") as fh:
+                    os.fsync(fh.fileno())
+            _fsync_dir(new)
+            aside = parent / _aside_name(target)
+            if target.exists():
+                os.rename(target, aside)
+            os.rename(new, target)
+            _fsync_dir(parent)
+        except BaseException:
+            shutil.rmtree(new, ignore_errors=True)
+            raise
+        shutil.rmtree(aside, ignore_errors=True)
+    finally:
+        lock.release()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -350,6 +433,77 @@ def set_rng_state(
 
 
 # ----------------------------------------------------------------------------------------------
+# Locks
+# ----------------------------------------------------------------------------------------------
+
+
+class FileLock:
+    """An exclusive ``flock`` on one file, naming its holder.
+
+    The kernel drops an ``flock`` when the process exits, however it dies, so a ``kill -9``
+    never leaves a stale lock: the next process simply takes it over. The holder writes its
+    PID and host into the file, for the message of whoever is refused. A child created by
+    ``fork`` shares the lock until it exits (``spawn`` workers and exec-ed programs do not).
+
+    Args:
+        path: the lock file (created if missing; it stays after release).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        """True while this object holds the lock."""
+        return self._fd is not None
+
+    def acquire(self, wait: bool = False) -> bool:
+        """Take the lock; ``wait``: block until it is free, else return False at once if
+        another process (or another FileLock in this process) holds it.
+
+        Raises:
+            RuntimeError: if this object already holds it.
+        """
+        if self._fd is not None:
+            raise RuntimeError(f"{self.path} is already locked by this object")
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            os.close(fd)
+            return False
+        except BaseException:
+            os.close(fd)
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid={os.getpid()}\nhost={socket.gethostname()}\n".encode())
+        os.fsync(fd)
+        self._fd = fd
+        return True
+
+    def holder(self) -> str:
+        """The holder named in the lock file: ``PID N on host H``."""
+        try:
+            fields = dict(line.split("=", 1) for line in self.path.read_text().splitlines()
+                          if "=" in line)
+        except OSError:
+            fields = {}
+        return f"PID {fields.get('pid', 'unknown')} on host {fields.get('host', 'unknown')}"
+
+    def release(self) -> None:
+        """Release the lock (a no-op if not held)."""
+        if self._fd is None:
+            return
+        fd, self._fd = self._fd, None
+        try:
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+
+# ----------------------------------------------------------------------------------------------
 # The run folder
 # ----------------------------------------------------------------------------------------------
 
@@ -379,7 +533,7 @@ class RunDir:
         self.checkpoint_dir = self.path / "checkpoints"
         self.eval_dir = self.path / "eval"
         self.lock_path = self.path / self.LOCK_NAME
-        self._lock_fd: int | None = None
+        self._lock = FileLock(self.lock_path)
 
     @classmethod
     def standard(cls, root: str | Path, scenario: str, algo: str, seed: int) -> RunDir:
@@ -446,7 +600,7 @@ class RunDir:
         Raises:
             RuntimeError: if this RunDir does not hold the lock.
         """
-        if self._lock_fd is None:
+        if not self._lock.held:
             raise RuntimeError(f"clear() needs the lock on {self.path}; call acquire() first")
         for file in (self.config_path, self.train_csv):
             file.unlink(missing_ok=True)
@@ -459,7 +613,7 @@ class RunDir:
     @property
     def locked(self) -> bool:
         """True while this RunDir holds the folder's lock."""
-        return self._lock_fd is not None
+        return self._lock.held
 
     def acquire(self) -> None:
         """Create the folder and take its lock (non-blocking).
@@ -473,49 +627,16 @@ class RunDir:
             RunLockedError: if another process, or another RunDir in this process, holds it.
             RuntimeError: if this RunDir already holds it.
         """
-        if self._lock_fd is not None:
+        if self._lock.held:
             raise RuntimeError(f"{self!r} already holds its lock")
         self.create()
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise RunLockedError(
-                f"run folder {self.path} is in use by {self._holder()} (lock file {self.lock_path})"
-            ) from None
-        except BaseException:
-            os.close(fd)
-            raise
-        os.ftruncate(fd, 0)
-        os.write(fd, f"pid={os.getpid()}\nhost={socket.gethostname()}\n".encode())
-        os.fsync(fd)
-        self._lock_fd = fd
-
-    def _holder(self) -> str:
-        """Describe the lock holder from the lock file (``PID N on host H``)."""
-        try:
-            fields = dict(
-                line.split("=", 1)
-                for line in self.lock_path.read_text().splitlines()
-                if "=" in line
-            )
-        except OSError:
-            fields = {}
-        pid = fields.get("pid", "unknown")
-        host = fields.get("host")
-        return f"PID {pid}" + (f" on host {host}" if host and host != socket.gethostname() else "")
+        if not self._lock.acquire():
+            raise RunLockedError(f"run folder {self.path} is in use by {self._lock.holder()} "
+                                 f"(lock file {self.lock_path})")
 
     def release(self) -> None:
         """Release the lock (a no-op if not held). The lock file itself stays."""
-        if self._lock_fd is None:
-            return
-        fd, self._lock_fd = self._lock_fd, None
-        try:
-            os.ftruncate(fd, 0)
-            fcntl.flock(fd, fcntl.LOCK_UN)
-        finally:
-            os.close(fd)
+        self._lock.release()
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[RunDir]:

@@ -22,7 +22,6 @@ The tables (lists of flat dict rows, exported by :func:`export_tables` as CSV an
 from __future__ import annotations
 
 import csv
-import json
 import re
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ import yaml
 
 from netmarl.envs import scenario_family
 from netmarl.experiments.stats import moving_average, moving_std, subsample_indices
+from netmarl.runs import replaced_file
 
 __all__ = ["Run", "find_runs", "collect_tables", "export_tables", "load_tables", "read_tables",
            "TABLE_NAMES", "SUMMARY_METRICS"]
@@ -78,13 +78,6 @@ class Run:
     summary: dict[str, Any] | None = None
 
 
-def _read_json(path: Path) -> dict[str, Any] | None:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-
-
 def _read_yaml(path: Path) -> dict[str, Any]:
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
@@ -94,8 +87,10 @@ def _read_yaml(path: Path) -> dict[str, Any]:
 
 
 def _make_run(path: Path) -> Run:
+    from netmarl.evaluate import read_evaluation
+
     config = _read_yaml(path / "config.yaml")
-    summary = _read_json(path / "eval" / "summary.json")
+    summary = read_evaluation(path / "eval")  # refuses an eval/ whose files disagree
     known = {**(summary or {}), **config}
     match = _SEED_RE.match(path.name)
     seed = known.get("seed", int(match.group(1)) if match else 0)
@@ -266,7 +261,8 @@ def _cell(value: Any) -> str:
 
 
 def export_tables(tables: dict[str, Rows], folder: str | Path) -> list[Path]:
-    """Write every non-empty table as ``<folder>/<name>.csv``; returns the files written."""
+    """Write every non-empty table as ``<folder>/<name>.csv`` (each under a temp name renamed
+    into place); returns the files written."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     written = []
@@ -275,7 +271,7 @@ def export_tables(tables: dict[str, Rows], folder: str | Path) -> list[Path]:
             continue
         fields = list(dict.fromkeys(k for row in rows for k in row))
         path = folder / f"{name}.csv"
-        with open(path, "w", newline="", encoding="utf-8") as fh:
+        with replaced_file(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
             writer = csv.DictWriter(fh, fields, lineterminator="\n")
             writer.writeheader()
             writer.writerows({k: _cell(v) for k, v in row.items()} for row in rows)

@@ -103,11 +103,17 @@ def _figure(n_panels: int, rows: int = 1, width: float = 4.6, height: float = 3.
 
 
 def _save(fig: Any, out: Path, name: str, formats: tuple[str, ...]) -> list[Path]:
+    """Save ``fig`` in each format, each under a temp name renamed into place (a kill leaves
+    no empty or cut figure under the final name)."""
+    from netmarl.runs import replaced_file
+
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt in formats:
         path = out / f"{name}.{fmt}"
-        fig.savefig(path, dpi=150, metadata={"Date": None} if fmt in ("svg", "pdf") else None)
+        with replaced_file(path) as tmp:
+            fig.savefig(tmp, format=fmt, dpi=150,
+                        metadata={"Date": None} if fmt in ("svg", "pdf") else None)
         paths.append(path)
     return paths
 

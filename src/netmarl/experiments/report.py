@@ -29,6 +29,7 @@ from netmarl.experiments.plots import (
     display_name,
 )
 from netmarl.experiments.stats import BOOTSTRAP_REPS, BOOTSTRAP_SEED, Aggregate, aggregate
+from netmarl.runs import replaced_file
 
 __all__ = ["write_report", "build_report", "PAPER_TABLE1", "PAPER_TABLE2", "PAPER_STEPS"]
 
@@ -433,5 +434,6 @@ def write_report(root: str | Path, out: str | Path = "report.md",
     text = build_report(root, out, figures, tables)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
+    with replaced_file(out) as tmp:  # a kill leaves no empty report under its name
+        tmp.write_text(text, encoding="utf-8")
     return out
