@@ -805,6 +805,26 @@ def test_a_full_disk_is_one_line_and_keeps_the_last_checkpoint(tmp_path, capsys,
     assert RunDir(path).load_checkpoint()["counters"]["env_steps"] == 60
 
 
+def test_the_next_start_prunes_what_a_kill_left_beyond_keep_checkpoints(tmp_path, capsys,
+                                                                        monkeypatch):
+    import netmarl.train as training
+
+    run = RunDir(tiny_run(tmp_path, steps=180))  # checkpoints at 60, 120, 180 (keep 3)
+    extra = run.checkpoint_path(30)  # as a kill between a rename and the retention leaves it
+    extra.write_bytes(run.checkpoint_path(60).read_bytes())
+    (run.checkpoint_dir / ".tmp-ckpt_0000000240.pt.x").write_bytes(b"torn")
+    seen = []
+
+    def loop_that_crashes(trainer, run, *args):  # the restarted training dies at once
+        seen.append([p.name for p in run.checkpoint_dir.iterdir()])
+        raise RuntimeError("crashed before its first checkpoint")
+
+    monkeypatch.setattr(training, "_loop", loop_that_crashes)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "240", "--run-dir", str(run.path))
+    assert code == 2 and "crashed" in err
+    assert sorted(seen[0]) == [run.checkpoint_path(s).name for s in (60, 120, 180)]
+
+
 def test_evaluate_names_its_checkpoint_and_the_ones_it_skipped(tmp_path, capsys):
     run = RunDir(tiny_run(tmp_path, steps=120))
     older, newest = run.checkpoints()[-2:]

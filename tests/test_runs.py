@@ -302,40 +302,54 @@ def _reap(child: subprocess.Popen) -> None:
         child.stdout.close()
 
 
-WRITER = textwrap.dedent(
+#: save checkpoints 0, 1, 2, ... with keep=3 and SIGKILL the writer at one moment of the
+#: save of step 5: before the rename of its temp file, or after the rename but before the
+#: retention that deletes the oldest (the moment that leaves the most files)
+KILLED_WRITER = textwrap.dedent(
     """
-    import sys, torch
+    import os, signal, sys, torch
     from netmarl.runs import RunDir
-    run = RunDir(sys.argv[1])
+    run, moment = RunDir(sys.argv[1]), sys.argv[2]
+    real_replace, real_prune = os.replace, RunDir._prune
+    def replace(src, dst):
+        if moment == "before-rename" and str(dst).endswith("ckpt_0000000005.pt"):
+            os.kill(os.getpid(), signal.SIGKILL)
+        real_replace(src, dst)
+    def prune(self, written, step, keep):
+        if moment == "before-retention" and step == 5:
+            os.kill(os.getpid(), signal.SIGKILL)
+        real_prune(self, written, step, keep)
+    os.replace, RunDir._prune = replace, prune
     run.acquire()
-    for step in range(10**6):
-        run.save_checkpoint({"step": step, "w": torch.full((250_000,), float(step))}, step)
-        print(step, flush=True)
+    for step in range(10):
+        run.save_checkpoint({"step": step, "w": torch.full((1000,), float(step))}, step, keep=3)
     """
 )
 
 
-def test_kill_9_during_checkpoint_writes_leaves_only_complete_files(run: RunDir) -> None:
+@pytest.mark.parametrize("moment, left", [("before-rename", [2, 3, 4]),
+                                          ("before-retention", [2, 3, 4, 5])])
+def test_kill_9_during_checkpoint_writes_leaves_only_complete_files(run: RunDir, moment: str,
+                                                                    left: list[int]) -> None:
+    """The guarantee: after a kill at any moment, only complete checkpoints are listed, at
+    most ``keep + 1`` of them (a kill between the rename and the retention), and the next
+    start (:meth:`RunDir.apply_retention`, called by every training start) prunes them back
+    to ``keep`` and removes the torn write's temp file."""
     env = {**os.environ, "PYTHONPATH": str(Path(runs.__file__).parents[1])}
-    child = subprocess.Popen(
-        [sys.executable, "-c", WRITER, str(run.path)], env=env, stdout=subprocess.PIPE, text=True
-    )
-    try:
-        assert child.stdout is not None
-        for _ in range(5):  # let it write a few, then kill it at an arbitrary moment
-            child.stdout.readline()
-        os.kill(child.pid, signal.SIGKILL)
-        child.wait(timeout=10)
-    finally:
-        _reap(child)
-    assert 1 <= len(run.checkpoints()) <= 3
+    child = subprocess.run([sys.executable, "-c", KILLED_WRITER, str(run.path), moment],
+                           env=env, timeout=120, capture_output=True, text=True)
+    assert child.returncode == -signal.SIGKILL, child.stderr
+    assert [runs._checkpoint_step(p) for p in run.checkpoints()] == left
+    assert len(run.checkpoints()) <= 3 + 1
+    assert bool(list(run.checkpoint_dir.glob(".tmp-*"))) == (moment == "before-rename")
     for path in run.checkpoints():
         state = run.load_checkpoint(path)
         assert bool((state["w"] == state["step"]).all())
     result = run.load_latest_valid()
     assert result is not None and result.skipped == ()
     with run.lock():
-        run.save_checkpoint({"step": 10**6}, step=10**6)
+        run.apply_retention(keep=3)
+    assert [runs._checkpoint_step(p) for p in run.checkpoints()] == left[-3:]
     assert not list(run.checkpoint_dir.glob(".tmp-*"))
 
 

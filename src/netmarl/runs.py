@@ -803,6 +803,21 @@ class RunDir:
         self._prune(path, step, keep)
         return path
 
+    def apply_retention(self, keep: int) -> None:
+        """Keep the ``keep`` newest checkpoints and delete the temp files of interrupted
+        writes, as :meth:`save_checkpoint` does after each write.
+
+        A ``kill -9`` between a checkpoint's rename and its retention leaves at most
+        ``keep + 1`` complete checkpoints (and a kill inside a write one ``.tmp-*`` file);
+        training calls this at every start, so the next start prunes them before it trains.
+        """
+        found = self.checkpoints()
+        if found:
+            self._prune(found[-1], _checkpoint_step(found[-1]) or 0, keep)
+        elif self.checkpoint_dir.is_dir():
+            for tmp in self.checkpoint_dir.glob(_TMP_PREFIX + "*"):
+                tmp.unlink(missing_ok=True)
+
     def _prune(self, written: Path, step: int, keep: int) -> None:
         """Apply the retention of :meth:`save_checkpoint` and remove stale temp files."""
         older = [p for p in self.checkpoints() if p != written]

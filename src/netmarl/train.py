@@ -508,6 +508,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
         trainer = Trainer(config, progress=progress)
         try:
             resumed = _resume(run, trainer, data)
+            run.apply_retention(config.keep_checkpoints)  # what a kill left beyond it
             if not resumed:
                 print(f"netmarl train: new run in {run.path} ({_budget_text(trainer)})")
             run.write_config(data)
