@@ -229,6 +229,62 @@ def test_a_run_folder_with_another_config_is_a_failed_point(swept, tmp_path):
     assert row["status"] == "failed" and "does not match" in row["error"]
 
 
+HOLD_LOCK = ("import sys, time\n"
+             "from netmarl.runs import FileLock\n"
+             "assert FileLock(sys.argv[1]).acquire()\n"
+             "print('held', flush=True)\n"
+             "time.sleep(120)\n")
+
+
+def test_a_second_sweep_on_a_root_is_refused_and_a_killed_ones_lock_taken_over(swept, tmp_path,
+                                                                              capsys):
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+
+    root = tmp_path / "root"
+    shutil.copytree(swept, root)
+    results = (root / "sweep_results.csv").read_text()
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(root / ".sweep.lock")],
+                              stdout=subprocess.PIPE, text=True,
+                              env={**os.environ, "PYTHONPATH": src})
+    args = ["sweep", "--root", str(root), "--scenarios", "cacc_catchup", "--algos", "ia2c",
+            "--seeds", "0,1", "--steps", "180", "--eval-episodes", "3", "--no-progress"] + [
+                f"--set={k}={v}" for k, v in TINY.items()]
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert main(args) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err
+        assert f"in use by another sweep, PID {holder.pid} on host {socket.gethostname()}" in err
+        assert (root / "sweep_results.csv").read_text() == results  # nothing touched
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.communicate(timeout=30)
+    assert main(args) == 0  # the killed holder's lock went with it
+    assert "2 already finished" in capsys.readouterr().out
+
+
+def test_sweep_results_are_rebuilt_from_the_run_folders(swept, tmp_path):
+    """A point this sweep failed on (another process held its lock) that the other process
+    finished is filed with the numbers of its run folder, not as failed."""
+    from netmarl.experiments.sweep import failed_result, rebuilt_result
+
+    spec = tiny_spec(swept)
+    point = expand(spec)[0]
+    failed = failed_result(point, RuntimeError("run folder is in use by PID 1"))
+    row = rebuilt_result(point, failed)
+    summary = json.loads((Path(point.run_dir) / "eval" / "summary.json").read_text())
+    assert row["status"] == "skipped" and row["mean_reward"] == summary["mean_reward"]
+    assert row["error"] == ""
+    unfinished = dict(failed, run_dir=str(tmp_path / "nowhere"))
+    other = expand(tiny_spec(tmp_path))[0]  # a point without a run folder keeps its row
+    assert rebuilt_result(other, unfinished) is unfinished
+
+
 # ------------------------------------------------------------------------------ Ray
 def test_ray_sweep_on_a_real_local_instance(tmp_path):
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'netmarl[sweep]')")

@@ -4,7 +4,9 @@ Both executors hand each :class:`~netmarl.experiments.sweep.SweepPoint` to
 :func:`~netmarl.experiments.sweep.run_point` (a top-level, picklable function) and collect the
 result rows as they arrive, so one failed run never stops the others. Every finished run prints
 one line; an overall bar shows done / running / failed and the ETA. ``<root>/sweep_results.csv``
-is rewritten (atomically) after every result, so an interrupted sweep leaves what it finished.
+is rewritten (atomically) after every result, so an interrupted sweep leaves what it finished,
+and rebuilt from the run folders at the end. A sweep holds an ``flock`` on ``<root>/.sweep.lock``
+for its whole life, so a second sweep on the same root is refused (docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -30,9 +32,11 @@ from netmarl.experiments.sweep import (
     SweepSpec,
     failed_result,
     grid_columns,
+    rebuilt_result,
     run_point,
     skipped_result,
 )
+from netmarl.runs import FileLock, RunLockedError
 from netmarl.train import TrainingInterrupted
 
 __all__ = ["run_sweep", "SweepProgress", "RunFn"]
@@ -302,7 +306,29 @@ def run_sweep(spec: SweepSpec, points: list[SweepPoint], progress: bool = True,
     Returns:
         Rows with ``status`` ``ok``, ``skipped`` or ``failed`` (also written to
         ``<root>/sweep_results.csv``).
+
+    Raises:
+        RunLockedError: another sweep holds the root (one line naming its PID and host); the
+            lock of a sweep killed with ``kill -9`` is gone with it and is taken over.
     """
+    root = Path(spec.root).expanduser().resolve()
+    root.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(root / SWEEP_LOCK)
+    if not lock.acquire():
+        raise RunLockedError(f"sweep root {root} is in use by another sweep, {lock.holder()} "
+                             f"(lock file {lock.path})")
+    try:
+        return _run_locked(spec, points, progress, run_fn, root)
+    finally:
+        lock.release()
+
+
+#: the lock file of a sweep root
+SWEEP_LOCK = ".sweep.lock"
+
+
+def _run_locked(spec: SweepSpec, points: list[SweepPoint], progress: bool, run_fn: RunFn,
+                root: Path) -> list[dict[str, Any]]:
     rows: dict[str, dict[str, Any]] = {}
     todo = []
     for p in points:
@@ -314,7 +340,7 @@ def run_sweep(spec: SweepSpec, points: list[SweepPoint], progress: bool = True,
             todo.append(p)
         else:
             rows[p.run_dir] = done
-    csv_path = Path(spec.root).expanduser().resolve() / "sweep_results.csv"
+    csv_path = root / "sweep_results.csv"
     grid = grid_columns(points)
 
     def ordered() -> list[dict[str, Any]]:
@@ -334,6 +360,10 @@ def run_sweep(spec: SweepSpec, points: list[SweepPoint], progress: bool = True,
                      lambda n: setattr(bar, "capacity", max(1, n)))
         elif todo:
             _run_local(todo, spec.workers, run_fn, on_done)
+    for p in points:  # the results as the run folders hold them now
+        final = rebuilt_result(p, rows.get(p.run_dir))
+        if final is not None:
+            rows[p.run_dir] = final
     write_results(csv_path, ordered(), grid)
     return ordered()
 

@@ -38,7 +38,7 @@ from pydantic import Field
 from netmarl.config import ConfigError, StrictModel, build, load_yaml
 
 __all__ = ["SweepSpec", "SweepPoint", "load_spec", "check_spec", "expand", "point_state",
-           "run_point", "skipped_result", "failed_result", "RESULT_FIELDS"]
+           "run_point", "skipped_result", "failed_result", "rebuilt_result", "RESULT_FIELDS"]
 
 #: separator between the algorithm key and each grid value in a run folder's label
 LABEL_SEP = "__"
@@ -388,6 +388,20 @@ def skipped_result(point: SweepPoint) -> dict[str, Any] | None:
     cfg = _resolve(point.scenario, point.algo, point.overrides, point.name, point.preset)
     _check_config(point, cfg)
     return _result(point, "skipped", _read_summary(Path(point.run_dir)), 0.0)
+
+
+def rebuilt_result(point: SweepPoint, row: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A point's final row, read back from its run folder: a finished evaluation there (with
+    the point's config) is filed with the numbers of its ``summary.json``, whoever wrote it;
+    ``ok`` if this sweep did, else ``skipped``. Any other point keeps ``row``."""
+    if row is not None and row["status"] == "ok":
+        summary = _read_summary(Path(point.run_dir))
+        return _result(point, "ok", summary, row["wall_s"]) if summary else row
+    try:
+        done = skipped_result(point)  # checks the folder's config too
+    except ValueError:
+        return row
+    return done if done is not None else row
 
 
 def run_point(point: SweepPoint) -> dict[str, Any]:
