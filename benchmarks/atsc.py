@@ -94,7 +94,7 @@ def env_run(scenario: str, seconds: int, num_envs: int, backend: str,
 
     here = {} if in_process is None else {"in_process": in_process}
     env = make(scenario, num_envs=num_envs, backend=backend, episode_seconds=seconds,
-               autoreset=False, **here)
+               autoreset=False, traci_listen_all=backend == "traci", **here)
     try:
         sizes = np.asarray(env.spec.action_sizes)
         rng = np.random.default_rng(0)
@@ -124,7 +124,7 @@ def training_config(scenario: str, seconds: int, num_envs: int, backend: str, co
         here |= {"env.sumo_preload": sumo_preload} if sumo_preload else {}
         return resolve_config(scenario, "neurcomm", {
             "num_envs": num_envs, "env.backend": backend, "env.episode_seconds": seconds,
-            "compile": compiled, **here}), None
+            "env.traci_listen_all": backend == "traci", "compile": compiled, **here}), None
     from netmarl.evaluate import load_run
 
     _, cfg, steps, state, _ = load_run(Path(from_run))

@@ -239,7 +239,8 @@ def test_libsumo_and_traci_identical(cache, scenario):
     kw = {"cache_dir": cache} if scenario == "atsc_grid" else {}
     results = []
     for backend in ("libsumo", "traci"):
-        with make(scenario, backend=backend, episode_seconds=300, **kw) as env:
+        with make(scenario, backend=backend, traci_listen_all=True, episode_seconds=300,
+                  **kw) as env:
             results.append(run(env, 60, policy="random", seed=77))
     np.testing.assert_array_equal(results[0][0], results[1][0])
     np.testing.assert_array_equal(results[0][1], results[1][1])
@@ -263,11 +264,12 @@ def test_workers_equal_single_runs_and_autoreset(cache):
 def test_default_b1_runs_in_a_worker_without_address_randomisation(cache, backend):
     """SUMO goes to a worker process at B = 1 too, without address randomisation (which its
     TraCI server inherits): reproducibility, see the heap test below."""
-    with grid(cache, episode_seconds=50, backend=backend) as env:
+    with grid(cache, episode_seconds=50, backend=backend, traci_listen_all=True) as env:
         assert env._copies.__class__.__name__ == "WorkerPool"
         assert env._copies.pids[0] != os.getpid()
         assert _has_fixed_addresses(env._copies.pids[0])
-    with grid(cache, episode_seconds=50, backend=backend, in_process=True) as env:
+    with grid(cache, episode_seconds=50, backend=backend, traci_listen_all=True,
+              in_process=True) as env:
         assert env._copies.__class__.__name__ == "LocalCopies"
 
 
@@ -341,7 +343,8 @@ def test_sumo_preload_is_loaded_into_the_worker(cache, backend):
     lib = _preload_stand_in()
     if lib is None:
         pytest.skip("neither jemalloc nor torch's libgomp.so.1 found")
-    with grid(cache, sumo_preload=lib, backend=backend, episode_seconds=60) as env:
+    with grid(cache, sumo_preload=lib, backend=backend, traci_listen_all=True,
+              episode_seconds=60) as env:
         obs, _ = run(env, 12)
         assert _maps_file(env._copies.pids[0], lib)
     assert obs.shape[:2] == (13, 1) and np.isfinite(obs).all()
@@ -606,7 +609,7 @@ def _children(pid):
 
 
 def test_killed_traci_sumo_names_worker_seed_and_sumo(cache):
-    env = grid(cache, num_envs=2, backend="traci", worker_timeout=30)
+    env = grid(cache, num_envs=2, backend="traci", traci_listen_all=True, worker_timeout=30)
     env.reset(seed=31)
     env.step(np.zeros((2, 25), dtype=int))
     workers = env._copies.pids
@@ -700,3 +703,64 @@ def test_a_failed_traci_connect_kills_its_sumo_server(tmp_path, monkeypatch):
     with pytest.raises(TypeError, match="positional arguments"):
         sim._start_traci(server, str(tmp_path / "err.log"))
     assert len(started) == 1 and started[0].poll() is not None
+
+
+def listening_addresses(pid: int) -> list[str]:
+    """``ADDRESS:PORT`` (hex, as the kernel writes them) of every TCP socket of process
+    ``pid`` in the LISTEN state, read from ``/proc/net/tcp`` and ``tcp6``."""
+    import re
+
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        with_target = re.fullmatch(r"socket:\[(\d+)\]", os.readlink(f"/proc/{pid}/fd/{fd}"))
+        if with_target:
+            inodes.add(with_target.group(1))
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in open(table).read().splitlines()[1:]:
+            fields = line.split()
+            if fields[3] == "0A" and fields[9] in inodes:  # 0A: TCP_LISTEN
+                found.append(fields[1])
+    return found
+
+
+def test_traci_needs_the_open_port_accepted_and_listens_only_until_connected(tmp_path):
+    """SUMO's TraCI server listens on every interface (0.0.0.0; SUMO has no option for the
+    address), so backend='traci' is refused without env.traci_listen_all; once netmarl has
+    connected, SUMO listens on nothing."""
+    import subprocess
+
+    from netmarl.envs.atsc import sim
+
+    with pytest.raises(ValueError, match="traci_listen_all=true"):
+        ATSCConfig(backend="traci")
+    with pytest.raises(ValueError, match="traci_listen_all=true"):
+        ATSCConfig(backend="traci", gui=True)
+    assert ATSCConfig(backend="traci", traci_listen_all=True).traci_listen_all
+    try:
+        binary = sim.sumo_binary()
+    except (ImportError, FileNotFoundError) as err:
+        pytest.skip(f"SUMO is not installed: {err}")
+    net = [binary, "-n", str(monaco.default_net_file()), "--no-step-log", "true"]
+    from sumolib.miscutils import getFreeSocketPort
+
+    port = getFreeSocketPort()
+    server = subprocess.Popen(net + ["--remote-port", str(port)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        want = f"00000000:{port:04X}"  # 0.0.0.0, every interface
+        deadline = time.monotonic() + 30
+        while want not in listening_addresses(server.pid) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert listening_addresses(server.pid) == [want]
+    finally:
+        server.kill()
+        server.wait()
+    connection = sim._start_traci(net, str(tmp_path / "err.log"))
+    try:  # SUMO closes its listening socket once it has accepted netmarl's connection
+        deadline = time.monotonic() + 10
+        while listening_addresses(connection._process.pid) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert listening_addresses(connection._process.pid) == []
+    finally:
+        connection.close()

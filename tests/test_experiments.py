@@ -286,6 +286,20 @@ def test_sweep_results_are_rebuilt_from_the_run_folders(swept, tmp_path):
 
 
 # ------------------------------------------------------------------------------ Ray
+def test_a_local_ray_cluster_needs_its_open_ports_accepted(tmp_path, capsys):
+    """Ray listens on every interface even with a loopback node address, so --ray-address
+    local is refused (one line, before anything starts) unless --ray-listen-all says yes."""
+    args = ["sweep", "--root", str(tmp_path), "--scenarios", "cacc_catchup", "--algos", "ia2c",
+            "--ray-address", "local", "--dry-run"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--ray-listen-all" in err and "every network" in err
+    assert not list(tmp_path.iterdir())
+    assert main([*args, "--ray-listen-all"]) == 0
+    assert load_spec(None, scenarios=["cacc_catchup"], algos=["ia2c"], ray_address="auto"
+                     ).ray_listen_all is False  # another cluster's ports are its own business
+
+
 def test_ray_sweep_on_a_real_local_instance(tmp_path):
     ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'netmarl[sweep]')")
     ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",

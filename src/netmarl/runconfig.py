@@ -29,7 +29,7 @@ __all__ = ["TrainConfig", "RESUMABLE_KEYS", "resolve_config", "resolve_device", 
 #: config keys a resumed run may change: the budget, fault tolerance, and settings that change
 #: neither the training data nor its random streams (test-episode logging, compilation)
 RESUMABLE_KEYS = frozenset({"total_steps", "max_env_restarts", "log_test_episodes", "compile",
-                            "device"})
+                            "device", "traci_listen_all"})
 
 
 class TrainConfig(StrictModel):

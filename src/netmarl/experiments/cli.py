@@ -65,7 +65,7 @@ def _spec_from_args(args: argparse.Namespace) -> Any:
         overrides=_pairs(args.set, "--set", as_list=False),
         grid=_pairs(args.grid, "--grid", as_list=True), grid_algos=_split(args.grid_algos),
         eval_seeds=args.eval_seeds, eval_episodes=args.eval_episodes, workers=args.workers,
-        ray_address=args.ray_address)
+        ray_address=args.ray_address, ray_listen_all=args.ray_listen_all or None)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -139,7 +139,12 @@ def _add_sweep(sub: Any) -> None:
     sw.add_argument("--eval-episodes", type=int, help="evaluation episodes (default 50)")
     sw.add_argument("--eval-seeds", help="START:STOP[:STEP] or comma list (default 2000:2500:10)")
     sw.add_argument("--workers", type=int, help="local worker processes (default 1)")
-    sw.add_argument("--ray-address", help="run on Ray: auto, HOST:PORT, or local (start one)")
+    sw.add_argument("--ray-address", help="run on Ray: auto, HOST:PORT, or local (start one; "
+                    "needs --ray-listen-all)")
+    sw.add_argument("--ray-listen-all", action="store_true",
+                    help="accept that --ray-address local starts a Ray cluster listening on "
+                    "every network interface, unauthenticated (Ray offers no loopback-only "
+                    "mode); refused without it")
     sw.add_argument("--dry-run", action="store_true", help="list the runs and their state only")
     sw.add_argument("--no-progress", action="store_true", help="no overall progress bar")
 

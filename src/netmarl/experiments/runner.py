@@ -239,8 +239,10 @@ def _ray_connect(ray: Any, address: str, workers: int) -> bool:
     if ray.is_initialized():  # e.g. a test or a notebook already called ray.init
         return False
     if address == "local":
+        # the node address is loopback, but Ray's servers still listen on every interface:
+        # check_spec refuses "local" unless the user accepted that (ray_listen_all)
         ray.init(num_cpus=workers if workers > 1 else None, include_dashboard=False,
-                 log_to_driver=True, _node_ip_address="127.0.0.1")  # loopback only
+                 log_to_driver=True, _node_ip_address="127.0.0.1")
     else:
         ray.init(address=address, log_to_driver=True)
     return True

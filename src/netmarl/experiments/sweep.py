@@ -13,6 +13,8 @@ A sweep is described by a YAML file (safe loader) or by the equivalent ``netmarl
       protocol.imag_weight: [0.01, 0.1, 1, 10, 100]
     grid_algos: [imagcomm]          # the algorithms the grid applies to (default: all)
     eval_episodes: 50               # or eval_seeds: "2000:2500:10" / [2000, 2010]
+    ray_address: local              # optional: Ray tasks instead of worker processes
+    ray_listen_all: true            # needed with ray_address: local (open ports)
 
 Every point is one run folder ``<root>/<scenario>/<label>/seed<k>`` where ``label`` is the
 algorithm key followed by ``__key=value`` for each grid value that differs from the preset (e.g.
@@ -71,6 +73,10 @@ class SweepSpec(StrictModel):
     eval_episodes: int | None = Field(None, ge=1, description="first N evaluation seeds")
     workers: int = Field(1, ge=1, description="local worker processes")
     ray_address: str | None = Field(None, description="auto, HOST:PORT or local")
+    ray_listen_all: bool = Field(
+        False, description="accept that ray_address=local starts a Ray cluster whose servers "
+        "listen on every network interface, unauthenticated (Ray 2.61 does so even with a "
+        "loopback node address); local is refused without it")
 
     @property
     def evaluation_seeds(self) -> tuple[int, ...]:
@@ -173,6 +179,11 @@ def check_spec(spec: SweepSpec) -> None:
         raise ConfigError(f"sweep: {', '.join(sorted(reserved))} cannot be overridden (use "
                           "scenarios, algos and seeds)")
     _check_grid(spec, fixed)
+    if spec.ray_address == "local" and not spec.ray_listen_all:
+        raise ConfigError("sweep: ray_address=local starts a Ray cluster that listens on every "
+                          "network interface, unauthenticated, for the sweep's whole life; pass "
+                          "--ray-listen-all (ray_listen_all: true) to accept that, or use the "
+                          "local process pool (--workers N)")
     if not spec.evaluation_seeds:
         raise ConfigError("sweep: no evaluation seeds")
 

@@ -53,6 +53,11 @@ class ATSCConfig(StrictModel):
         record_metrics: record the paper's per-second traffic rows and per-trip rows (test mode
             only); read them with ``env.pop_records()``.
         backend: ``"libsumo"`` (in-process, fastest) or ``"traci"`` (a SUMO server per copy).
+        traci_listen_all: accept that ``backend="traci"`` opens a TCP port on every network
+            interface: SUMO's TraCI server listens on all of them, unauthenticated, from its
+            start until netmarl connects (SUMO has no option for the listening address; checked
+            with SUMO 1.29), so ``traci`` is refused unless this is true
+            (docs/reliability.md, "Open ports").
         gui: run ``sumo-gui`` (needs ``backend="traci"``).
         net_file: Monaco network file (None: the packaged MoST crop), or the network of
             ``atsc_custom`` (required there).
@@ -106,6 +111,7 @@ class ATSCConfig(StrictModel):
     fix_reset_phase: bool = False
     record_metrics: bool = False
     backend: Literal["libsumo", "traci"] = "libsumo"
+    traci_listen_all: bool = False
     gui: bool = False
     net_file: str | None = None
     route_files: tuple[str, ...] = ()
@@ -127,6 +133,11 @@ class ATSCConfig(StrictModel):
                              f"({self.delta_time})")
         if self.gui and self.backend != "traci":
             raise ValueError("gui=True needs backend='traci' (libsumo has no GUI)")
+        if self.backend == "traci" and not self.traci_listen_all:
+            raise ValueError("backend='traci' makes SUMO listen for TraCI on every network "
+                             "interface until netmarl connects (SUMO cannot bind it to "
+                             "127.0.0.1); set env.traci_listen_all=true to accept that, or use "
+                             "backend='libsumo'")
         if self.episode_seconds < self.delta_time:
             raise ValueError("episode_seconds must cover at least one control step")
         if self.scenario != "grid" and (self.n_rows, self.n_cols) != (5, 5):
