@@ -142,3 +142,54 @@ def test_a_resco_map_loads_and_runs():
         assert done.all() and np.isfinite(reward).all()
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("routes", [
+    "<routes/>",
+    '<routes><vType id="car"/><flow id="late" type="car" begin="400" end="600" '
+    'vehsPerHour="600" from="WA" to="CE"/><trip id="t" depart="1:00:00" from="WA" to="CE"/>'
+    "</routes>",
+    None,  # the net file given as the route file
+], ids=["empty", "after-the-episode", "net-file"])
+def test_routes_without_a_departure_in_the_episode_are_refused(tiny, tmp_path, capsys, routes):
+    net = tiny[0]
+    path = net if routes is None else str(tmp_path / "r.rou.xml")
+    if routes is not None:
+        Path(path).write_text(routes)
+    with pytest.raises(ValueError, match="no vehicle departs .* between 0 s and 300 s"):
+        make("atsc_custom", net_file=net, route_files=[path], episode_seconds=300)
+    env = make("atsc_custom", net_file=net, route_files=[path], episode_seconds=300,
+               allow_empty_routes=True)
+    env.close()
+    err = capsys.readouterr().err
+    assert err.count("netmarl: warning: no vehicle departs") == 1, err
+
+
+def test_departures_inside_the_episode_are_counted(tiny):
+    from netmarl.envs.atsc.custom import check_routes
+
+    facts = read_net(tiny[0], any_network=True)
+    assert check_routes((tiny[1],), facts, 0, 300) == 3  # the three flows of ROUTES
+    assert check_routes((tiny[1],), facts, 600, 300, empty_ok=True) == 0  # flows end at 600
+
+
+def test_controller_evaluations_are_filed_by_network(tiny, tmp_path, capsys):
+    import json
+    import shutil
+
+    from netmarl.cli import main
+
+    other = tmp_path / "other.net.xml"
+    shutil.copy(tiny[0], other)
+    for net in (tiny[0], str(other)):
+        code = main(["evaluate", "--controller", "greedy", "--scenario", "atsc_custom",
+                     "--root", str(tmp_path / "runs"), "--episodes", "1",
+                     "--set", f"net_file={net}", "--set", f"route_files=[{tiny[1]}]",
+                     "--set", "episode_seconds=60"])
+        assert code == 0, capsys.readouterr().err
+    folders = sorted(p.name for p in (tmp_path / "runs" / "atsc_custom").iterdir())
+    assert folders == ["greedy__net=other", "greedy__net=t"]
+    summary = json.loads((tmp_path / "runs" / "atsc_custom" / "greedy__net=other" / "seed0" /
+                          "eval" / "summary.json").read_text())
+    assert summary["net_file"] == str(other.resolve())
+    assert summary["route_files"] == [str(Path(tiny[1]).resolve())]

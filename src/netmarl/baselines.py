@@ -9,12 +9,13 @@
   rest of its 60-step block), which is why the reproduction reports them beside the learned
   methods.
 
-Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` so that ``netmarl report`` shows
-them in the same tables.
+Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` (on a network of the user's own,
+``<controller>__net=<network>``) so that ``netmarl report`` shows them in the same tables.
 """
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -24,10 +25,10 @@ import numpy as np
 
 from netmarl.envs import env_config, scenario_entry, scenario_family
 from netmarl.envs.base import BatchedEnv
-from netmarl.evaluate import DEFAULT_SEEDS, play, write_evaluation
+from netmarl.evaluate import DEFAULT_SEEDS, network_files, play, write_evaluation
 
 __all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "make_controller",
-           "evaluate_controller"]
+           "evaluate_controller", "controller_run_dir"]
 
 CONTROLLERS = {"greedy": "atsc", "max_pressure": "atsc", "fixed_time": "atsc", "ovm_0": "cacc",
                "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc"}
@@ -75,11 +76,29 @@ def make_controller(name: str, env: BatchedEnv) -> Any:
             "fixed_time": controllers.FixedTimeController}[name](env)
 
 
+def controller_run_dir(root: str | Path, scenario: str, controller: str,
+                       env_overrides: dict[str, Any] | None = None) -> Path:
+    """Where a controller's evaluation is filed: ``<root>/<scenario>/<controller>/seed0``, or
+    for a network of the user's own (``net_file`` given) ``<controller>__net=<network>``, the
+    net file's name without ``.net.xml``, so that two networks never share a folder (or a
+    row of the report's tables)."""
+    method = controller
+    net_file = (env_overrides or {}).get("net_file")
+    if net_file:
+        network = Path(str(net_file)).name.removesuffix(".xml").removesuffix(".net")
+        method += f"__net={_UNSAFE.sub('-', network)}"
+    return Path(root) / scenario / method / "seed0"
+
+
+#: characters a network name may not bring into a folder name
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.=+-]")
+
+
 def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs",
                         seeds: Sequence[int] = DEFAULT_SEEDS, num_envs: int | None = None,
                         env_overrides: dict[str, Any] | None = None, record: bool = True
                         ) -> dict[str, Any]:
-    """Evaluate a baseline on ``seeds``; writes ``<root>/<scenario>/<controller>/seed0/eval``."""
+    """Evaluate a baseline on ``seeds``; writes the ``eval/`` of :func:`controller_run_dir`."""
     overrides = dict(env_overrides or {})
     env_config(scenario, **overrides)  # validate before anything starts
     if controller not in CONTROLLERS:
@@ -87,8 +106,9 @@ def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs
     t0 = time.perf_counter()
     results, traffic, trips = play(lambda env: make_controller(controller, env), scenario,
                                    overrides, seeds, num_envs, record)
-    eval_dir = Path(root) / scenario / controller / "seed0" / "eval"
-    meta = {"scenario": scenario, "algo": controller, "seed": 0, "trained_steps": 0}
+    eval_dir = controller_run_dir(root, scenario, controller, overrides) / "eval"
+    meta = {"scenario": scenario, "algo": controller, "seed": 0, "trained_steps": 0,
+            **network_files(scenario, overrides)}
     return write_evaluation(eval_dir, meta, overrides, results, traffic, trips,
                             scenario_entry(scenario).records == "platoon" and record,
                             time.perf_counter() - t0)

@@ -121,13 +121,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         seeds = seeds[: args.episodes] if args.seeds else [2000 + 10 * k
                                                             for k in range(args.episodes)]
     if args.controller:
-        from netmarl.baselines import evaluate_controller
+        from netmarl.baselines import controller_run_dir, evaluate_controller
 
         if not args.scenario or args.run_dir:
             raise ValueError("--controller needs --scenario and no RUN_DIR")
+        env_overrides = _overrides(args.set)
         summary = evaluate_controller(args.scenario, args.controller, args.root, seeds,
-                                      num_envs=args.envs, env_overrides=_overrides(args.set))
-        args.run_dir = str(Path(args.root) / args.scenario / args.controller / "seed0")
+                                      num_envs=args.envs, env_overrides=env_overrides)
+        args.run_dir = str(controller_run_dir(args.root, args.scenario, args.controller,
+                                              env_overrides))
     elif not args.run_dir:
         raise ValueError("give a RUN_DIR, or --controller with --scenario")
     else:

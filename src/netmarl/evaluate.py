@@ -37,7 +37,7 @@ import torch
 import netmarl
 from netmarl.algos import build_policy
 from netmarl.config import build
-from netmarl.envs import make, scenario_entry
+from netmarl.envs import env_config, make, scenario_entry, scenario_family
 from netmarl.envs.hold import HeldActions
 from netmarl.rollout import EpisodeResult, run_episodes
 
@@ -202,6 +202,21 @@ def check_checkpoint_belongs(state: dict[str, Any], source: Path, cfg: Any,
                               + "; ".join(diffs))
 
 
+def network_files(scenario: str, env_overrides: dict[str, Any]) -> dict[str, Any]:
+    """``net_file`` and ``route_files`` of an ATSC evaluation, as absolute paths (the
+    scenario's own files where not overridden; empty for CACC), for ``summary.json``."""
+    if scenario_family(scenario) != "atsc":
+        return {}
+
+    cfg = env_config(scenario, **env_overrides)
+    out: dict[str, Any] = {}
+    if getattr(cfg, "net_file", None):
+        out["net_file"] = str(Path(cfg.net_file).expanduser().resolve())
+    if getattr(cfg, "route_files", ()):
+        out["route_files"] = [str(Path(f).expanduser().resolve()) for f in cfg.route_files]
+    return out
+
+
 def file_sha256(path: Path) -> str:
     """The SHA-256 of a file's bytes, as hex (read in 1 MiB blocks)."""
     digest = hashlib.sha256()
@@ -241,7 +256,7 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
                                    record, generator, decision_interval=cfg.decision_interval)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
             "trained_steps": trained_steps, "checkpoint": str(source),
-            "checkpoint_sha256": file_sha256(source),
+            "checkpoint_sha256": file_sha256(source), **network_files(cfg.scenario, cfg.env),
             "decision_interval": cfg.decision_interval}
     if platoon:  # the same policy sampled (torch seed 0) and mixed, beside the arg-max
         for name, how in (("sampled", {"greedy": False}), ("mixed", {"mixed": True})):

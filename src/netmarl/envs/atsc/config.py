@@ -63,6 +63,9 @@ class ATSCConfig(StrictModel):
             ``atsc_custom`` (required there).
         route_files: ``atsc_custom``'s SUMO route files (``.rou.xml``, one or more); every edge
             they drive on must be in the network.
+        allow_empty_routes: only warn (stderr) where no vehicle of ``route_files`` departs
+            inside the episode, instead of refusing the network: such an episode scores the
+            best possible reward whatever the signals do.
         begin_time: simulated second at which an episode starts (RESCO's Cologne maps start at
             25200, 7:00); the episode lasts ``episode_seconds`` from there.
         neighbors: ``atsc_custom``'s agent graph as lists of traffic-light ids
@@ -115,6 +118,7 @@ class ATSCConfig(StrictModel):
     gui: bool = False
     net_file: str | None = None
     route_files: tuple[str, ...] = ()
+    allow_empty_routes: bool = False
     begin_time: int = Field(0, ge=0)
     neighbors: dict[str, list[str]] | None = None
     cache_dir: str | None = None

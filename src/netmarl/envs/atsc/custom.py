@@ -25,6 +25,7 @@ The RESCO benchmark maps (Ault and Sharon, NeurIPS 2021 Datasets and Benchmarks)
 from __future__ import annotations
 
 import os
+import sys
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -140,18 +141,36 @@ def custom_graph(facts: NetFacts, layout: Layout,
     return AgentGraph(list(ids), {tl: list(neighbors.get(tl, [])) for tl in ids})
 
 
-def check_routes(route_files: tuple[str, ...], facts: NetFacts) -> None:
-    """Every route file exists and drives only on edges of the network.
+def check_routes(route_files: tuple[str, ...], facts: NetFacts, begin: float = 0.0,
+                 seconds: float | None = None, empty_ok: bool = False) -> int:
+    """Every route file exists and drives only on edges of the network, and (with
+    ``seconds``) some vehicle departs inside the episode.
 
     Reads ``<route edges=...>`` and the ``from`` / ``to`` (and ``via``) edges of trips and
-    flows; a route file naming an edge the network lacks is refused before SUMO starts.
+    flows; a route file naming an edge the network lacks is refused before SUMO starts. An
+    episode without a departure (an empty ``<routes/>``, every departure after the episode's
+    end, the net file given as a route file) would score the best possible reward, 0, so it
+    is refused too, or with ``empty_ok`` only warned about on stderr.
+
+    Args:
+        route_files: the ``.rou.xml`` files.
+        facts: the network they drive on.
+        begin: the simulated second the episode starts at.
+        seconds: the episode's length; None skips the departure check.
+        empty_ok: warn about an episode without departures instead of refusing it.
+
+    Returns:
+        The vehicles and flows that depart inside the episode.
 
     Raises:
-        FileNotFoundError: a missing file. ValueError: an unreadable file, or an edge the
-            network does not have (naming the file, the edge and how many more).
+        FileNotFoundError: a missing file. ValueError: an unreadable file, an edge the
+            network does not have (naming the file, the edge and how many more), or no
+            departure inside the episode.
     """
     if not route_files:
         raise ValueError("atsc_custom needs env.route_files (one or more .rou.xml files)")
+    end = begin + (seconds if seconds is not None else float("inf"))
+    departing = 0
     for name in route_files:
         path = Path(os.path.expanduser(name))
         if not path.is_file():
@@ -163,6 +182,7 @@ def check_routes(route_files: tuple[str, ...], facts: NetFacts) -> None:
                         [elem.get("from"), elem.get("to"), *elem.get("via", "").split()]
                         if elem.tag in ("trip", "flow") else [])
                 missing.update(e for e in used if e and e not in facts.edges)
+                departing += _departs_inside(elem, begin, end)
                 elem.clear()
         except ET.ParseError as err:
             raise ValueError(f"{path}: not a valid SUMO route file ({err})") from None
@@ -170,6 +190,51 @@ def check_routes(route_files: tuple[str, ...], facts: NetFacts) -> None:
             first = sorted(missing)[0]
             raise ValueError(f"{path} drives on edge {first!r} (and {len(missing) - 1} more) "
                              "that the network does not have: a route file of another network?")
+    if seconds is not None and not departing:
+        message = (f"no vehicle departs in {', '.join(route_files)} between {begin:g} s and "
+                   f"{end:g} s (the episode), so every policy would score the best possible "
+                   "reward; give routes with traffic inside the episode, or set "
+                   "env.allow_empty_routes=true to only warn")
+        if not empty_ok:
+            raise ValueError(message)
+        print(f"netmarl: warning: {message}", file=sys.stderr)
+    return departing
+
+
+#: SUMO's default end of a flow without ``end`` (24 hours)
+FLOW_END_DEFAULT = 86400.0
+
+
+def _time(text: str | None) -> float | None:
+    """A SUMO time, seconds (``"25200"``) or ``[[D:]H:]M:S`` (``"7:00:00"``); None if it is
+    not a time (``"triggered"``, ``"now"``, ...)."""
+    if text is None:
+        return None
+    try:
+        parts = [float(p) for p in text.split(":")]
+    except ValueError:
+        return None
+    seconds = 0.0
+    for part, unit in zip(reversed(parts), (1, 60, 3600, 86400)):
+        seconds += part * unit
+    return seconds
+
+
+def _departs_inside(elem: ET.Element, begin: float, end: float) -> bool:
+    """True if a ``vehicle`` / ``trip`` departs in [begin, end), or a ``flow`` inserts in it.
+    A departure that is not a time (``triggered``, ``now``) counts: it cannot be ruled out."""
+    if elem.tag in ("vehicle", "trip"):
+        depart = _time(elem.get("depart"))
+        return depart is None or begin <= depart < end
+    if elem.tag == "flow":
+        if elem.get("number") == "0":
+            return False
+        start = _time(elem.get("begin", "0"))
+        stop = _time(elem.get("end")) if elem.get("end") is not None else FLOW_END_DEFAULT
+        if start is None or stop is None:
+            return True
+        return start < end and stop > begin
+    return False
 
 
 @dataclass(frozen=True)

@@ -63,7 +63,8 @@ def scenario_parts(cfg: ATSCConfig) -> tuple[Layout, CopyFiles, str, AgentGraph]
         net = os.path.expanduser(cfg.net_file)
         facts = read_net(net, any_network=True)
         layout = custom_layout(facts, cfg.dedupe_lanes)
-        check_routes(cfg.route_files, facts)
+        check_routes(cfg.route_files, facts, cfg.begin_time, cfg.episode_seconds,
+                     empty_ok=cfg.allow_empty_routes)
         files = CopyFiles(str(net), None, tuple(cfg.route_files))
         routes = ""
         graph = custom_graph(facts, layout, cfg.neighbors)
