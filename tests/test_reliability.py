@@ -6,6 +6,7 @@ Subprocess tests run the real ``python -m netmarl.cli`` so that a kill is a real
 
 from __future__ import annotations
 
+import hashlib
 import os
 import random
 import signal
@@ -105,8 +106,9 @@ def lock_holder(run: RunDir) -> int | None:
     return None
 
 
-def tiny_run(tmp_path: Path, name: str = "run", steps: int = 120, **extra: object) -> Path:
-    cfg = resolve_config("cacc_catchup", "neurcomm",
+def tiny_run(tmp_path: Path, name: str = "run", steps: int = 120, algo: str = "neurcomm",
+             **extra: object) -> Path:
+    cfg = resolve_config("cacc_catchup", algo,
                          {**TINY_OVERRIDES, "total_steps": steps, **extra})
     return train(cfg, tmp_path / name, progress=False)
 
@@ -343,8 +345,13 @@ def test_checkpoint_of_another_model_is_one_line(tmp_path, capsys):
     foreign = RunDir(train(other, tmp_path / "other", progress=False)).latest_checkpoint()
     code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
                            "--checkpoint", str(foreign))
-    assert_one_line_error(code, err, f"checkpoint {foreign} does not fit this run's model",
-                          "Missing key(s)")
+    assert_one_line_error(code, err, f"checkpoint {foreign} belongs to another run",
+                          "algo 'ia2c' in the checkpoint vs 'neurcomm' in the run")
+    wider = RunDir(tiny_run(tmp_path, "wider", steps=60, **{"env.n_vehicles": 6}))
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(wider.latest_checkpoint()))
+    assert_one_line_error(code, err, "does not fit this run's model", "size mismatch")
+    assert not (mine.eval_dir / "summary.json").exists()
     torch.save({"policy": {}}, tmp_path / "bare.pt")
     code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
                            "--checkpoint", str(tmp_path / "bare.pt"))
@@ -352,6 +359,39 @@ def test_checkpoint_of_another_model_is_one_line(tmp_path, capsys):
     (mine.checkpoint_dir / "ckpt_0000000090.pt").write_bytes(foreign.read_bytes())
     code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120", "--run-dir", str(mine.path))
     assert_one_line_error(code, err, "ckpt_0000000090.pt does not fit this run's model")
+
+
+def test_checkpoint_of_another_scenario_or_protocol_is_refused(tmp_path, capsys):
+    """Same algorithm and shapes, another scenario or protocol setting: the policy would load,
+    so the run record in the checkpoint is what refuses it (nothing is written)."""
+    mine = RunDir(tiny_run(tmp_path, "mine", steps=60))
+    slowdown = resolve_config("cacc_slowdown", "neurcomm", {**TINY_OVERRIDES, "total_steps": 60})
+    other = RunDir(train(slowdown, tmp_path / "slowdown", progress=False))
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(other.latest_checkpoint()))
+    assert_one_line_error(code, err, "belongs to another run", str(mine.path),
+                          "scenario 'cacc_slowdown' in the checkpoint vs 'cacc_catchup'")
+    assert not (mine.eval_dir / "summary.json").exists()
+
+    relu = RunDir(tiny_run(tmp_path, "relu", steps=60, algo="commnet"))
+    tanh = RunDir(tiny_run(tmp_path, "tanh", steps=60, algo="commnet",
+                           **{"protocol.activation": "tanh"}))
+    code, _, err = run_cli(capsys, "evaluate", str(relu.path), "--episodes", "1",
+                           "--checkpoint", str(tanh.latest_checkpoint()))
+    assert_one_line_error(code, err, "protocol.activation 'tanh' in the checkpoint vs 'relu'")
+
+    legacy = other.load_checkpoint()  # written before checkpoints carried their run
+    del legacy["run"]
+    torch.save(legacy, tmp_path / "loose.pt")
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(tmp_path / "loose.pt"))
+    assert_one_line_error(code, err, "records no run")
+    torch.save(legacy, other.latest_checkpoint())  # its own folder's config.yaml tells
+    code, _, err = run_cli(capsys, "evaluate", str(mine.path), "--episodes", "1",
+                           "--checkpoint", str(other.latest_checkpoint()))
+    assert_one_line_error(code, err, "scenario 'cacc_slowdown' in the checkpoint")
+    code, _, err = run_cli(capsys, "evaluate", str(other.path), "--episodes", "1")
+    assert code == 0, err
 
 
 @pytest.mark.parametrize("content, needle", [
@@ -765,6 +805,26 @@ def test_a_full_disk_is_one_line_and_keeps_the_last_checkpoint(tmp_path, capsys,
     assert RunDir(path).load_checkpoint()["counters"]["env_steps"] == 60
 
 
+def test_the_next_start_prunes_what_a_kill_left_beyond_keep_checkpoints(tmp_path, capsys,
+                                                                        monkeypatch):
+    import netmarl.train as training
+
+    run = RunDir(tiny_run(tmp_path, steps=180))  # checkpoints at 60, 120, 180 (keep 3)
+    extra = run.checkpoint_path(30)  # as a kill between a rename and the retention leaves it
+    extra.write_bytes(run.checkpoint_path(60).read_bytes())
+    (run.checkpoint_dir / ".tmp-ckpt_0000000240.pt.x").write_bytes(b"torn")
+    seen = []
+
+    def loop_that_crashes(trainer, run, *args):  # the restarted training dies at once
+        seen.append([p.name for p in run.checkpoint_dir.iterdir()])
+        raise RuntimeError("crashed before its first checkpoint")
+
+    monkeypatch.setattr(training, "_loop", loop_that_crashes)
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "240", "--run-dir", str(run.path))
+    assert code == 2 and "crashed" in err
+    assert sorted(seen[0]) == [run.checkpoint_path(s).name for s in (60, 120, 180)]
+
+
 def test_evaluate_names_its_checkpoint_and_the_ones_it_skipped(tmp_path, capsys):
     run = RunDir(tiny_run(tmp_path, steps=120))
     older, newest = run.checkpoints()[-2:]
@@ -774,7 +834,116 @@ def test_evaluate_names_its_checkpoint_and_the_ones_it_skipped(tmp_path, capsys)
     assert f"skipped unreadable checkpoint {newest.name}" in err
     assert f"of {older.name} (step 60)" in out
     summary = load_yaml(str(run.eval_dir / "summary.json"))  # JSON is YAML
-    assert summary["checkpoint"] == older.name and summary["trained_steps"] == 60
+    assert summary["checkpoint"] == str(older) and summary["trained_steps"] == 60
+    assert summary["checkpoint_sha256"] == hashlib.sha256(older.read_bytes()).hexdigest()
+
+
+#: ``netmarl ARGS`` that SIGKILLs itself in the middle of writing eval/: ``write`` after half
+#: of traffic.csv is written, ``rename`` right after the previous eval/ is renamed aside
+KILLED_EVALUATE = ("import os, signal, sys\n"
+                   "import netmarl.evaluate as ev\n"
+                   "mode = sys.argv[1]\n"
+                   "real_rows, real_rename = ev.write_rows, os.rename\n"
+                   "def write_rows(path, rows):\n"
+                   "    if mode == 'write' and path.name == 'traffic.csv':\n"
+                   "        real_rows(path, rows[: len(rows) // 2])\n"
+                   "        os.kill(os.getpid(), signal.SIGKILL)\n"
+                   "    real_rows(path, rows)\n"
+                   "def rename(src, dst):\n"
+                   "    real_rename(src, dst)\n"
+                   "    if mode == 'rename' and os.path.basename(src) == 'eval':\n"
+                   "        os.kill(os.getpid(), signal.SIGKILL)\n"
+                   "ev.write_rows, os.rename = write_rows, rename\n"
+                   "from netmarl.cli import main\n"
+                   "sys.exit(main(sys.argv[2:]))\n")
+
+
+def eval_files(run: RunDir) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(run.eval_dir.iterdir())}
+
+
+@pytest.mark.parametrize("moment", ["write", "rename"])
+def test_kill_9_during_evaluate_leaves_the_previous_evaluation_whole(tmp_path, capsys, moment):
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "3")
+    assert code == 0, err
+    before = eval_files(run)
+    proc = spawn([sys.executable, "-c", KILLED_EVALUATE, moment, "evaluate", str(run.path),
+                  "--episodes", "2"])
+    proc.communicate(timeout=120)
+    assert proc.returncode == -signal.SIGKILL
+    if moment == "write":  # the new files were only ever in a folder beside eval/
+        assert eval_files(run) == before
+    else:  # killed between the two renames: eval/ is missing, never mixed
+        assert not run.eval_dir.exists()
+        code, out, err = run_cli(capsys, "report", str(tmp_path), "--out",
+                                 str(tmp_path / "report.md"))
+        assert code == 0 and "not evaluated" in (tmp_path / "report.md").read_text()
+    assert [p.name for p in run.path.glob(".tmp-eval.*")]  # the killed write's leftovers
+    code, _, err = run_cli(capsys, "evaluate", str(run.path), "--episodes", "2")
+    assert code == 0, err
+    assert not list(run.path.glob(".tmp-eval.*"))  # cleaned up by the next evaluation
+    summary = load_yaml(str(run.eval_dir / "summary.json"))
+    traffic_rows = len((run.eval_dir / "traffic.csv").read_text().splitlines()) - 1
+    assert summary["episodes"] == 2 and summary["rows"]["traffic.csv"] == traffic_rows
+    assert len((run.eval_dir / "episodes.csv").read_text().splitlines()) == 3
+
+
+def test_an_eval_folder_whose_files_disagree_is_refused(tmp_path, capsys):
+    run = RunDir(tiny_run(tmp_path, steps=60))
+    assert run_cli(capsys, "evaluate", str(run.path), "--episodes", "3")[0] == 0
+    good = eval_files(run)
+    torn = {  # each as a kill -9 of an evaluate that wrote file by file would leave it
+        "traffic.csv": good["traffic.csv"][: len(good["traffic.csv"]) // 3],
+        "episodes.csv": b"\n".join(good["episodes.csv"].split(b"\n")[:2]) + b"\n",
+    }
+    for name, needle in (("traffic.csv", "traffic.csv"), ("episodes.csv", "episodes.csv has 1")):
+        for path, data in good.items():
+            (run.eval_dir / path).write_bytes(data)
+        (run.eval_dir / name).write_bytes(torn[name])
+        for command in ("report", "plot"):
+            out = tmp_path / f"out-{command}"
+            code, _, err = run_cli(capsys, command, str(tmp_path), "--out", str(out))
+            assert_one_line_error(code, err, str(run.eval_dir), needle, "evaluate the run again")
+    (run.eval_dir / "summary.json").unlink()  # results files without their summary
+    code, _, err = run_cli(capsys, "report", str(tmp_path), "--out", str(tmp_path / "r.md"))
+    assert_one_line_error(code, err, "without a summary.json")
+
+
+def test_report_plot_and_export_write_temp_names_and_rename(tmp_path, capsys, monkeypatch):
+    from matplotlib.figure import Figure
+
+    import netmarl.experiments.collect as collect
+
+    run = RunDir(tiny_run(tmp_path, "runs/r", steps=60))
+    assert run_cli(capsys, "evaluate", str(run.path), "--episodes", "2")[0] == 0
+
+    def dies_half_way(self, fname, **kwargs):
+        Path(fname).write_bytes(b"")  # a file begun under its (temp) name, then a crash
+        raise OSError("disk went away")
+
+    monkeypatch.setattr(Figure, "savefig", dies_half_way)
+    code, _, err = run_cli(capsys, "plot", str(tmp_path / "runs"), "--out", str(tmp_path / "f"))
+    assert code == 2 and "disk went away" in err
+    assert not [p for p in (tmp_path / "f").iterdir()]  # no empty PNG under any name
+
+    real_writer = collect.csv.DictWriter
+
+    class DiesAfterTheHeader(real_writer):
+        def writerows(self, rows):
+            raise OSError("disk went away")
+
+    monkeypatch.setattr(collect.csv, "DictWriter", DiesAfterTheHeader)
+    code, _, err = run_cli(capsys, "report", str(tmp_path / "runs"), "--out",
+                           str(tmp_path / "report.md"), "--export-csv", str(tmp_path / "csv"))
+    assert code == 2 and "disk went away" in err
+    assert not list((tmp_path / "csv").iterdir()) and not (tmp_path / "report.md").exists()
+    monkeypatch.undo()
+    code, _, err = run_cli(capsys, "report", str(tmp_path / "runs"), "--out",
+                           str(tmp_path / "report.md"), "--export-csv", str(tmp_path / "csv"))
+    assert code == 0, err
+    assert (tmp_path / "csv" / "runs.csv").read_text().count("\n") == 2
+    assert not list(tmp_path.rglob(".tmp-*"))
 
 
 @pytest.mark.parametrize("command", ["report", "plot"])

@@ -1,7 +1,8 @@
 """Frozen-policy evaluation on held-out seeds and the paper's metrics (docs/algorithms.md,
 "Evaluation").
 
-``evaluate(run_dir)`` loads the run's config and newest checkpoint, plays one test-mode episode
+``evaluate(run_dir)`` loads the run's config and newest checkpoint (refusing a checkpoint of
+another scenario, algorithm, protocol setting or model size), plays one test-mode episode
 per seed (default 2000, 2010, ..., 2490: the reference's 50 evaluation seeds), CACC with arg-max
 actions and ATSC with sampled actions (the reference's on-policy test policy), and writes to
 ``<run_dir>/eval/``:
@@ -11,7 +12,8 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 * ``summary.json``: mean and std over episodes of the per-step global reward (Table 1's R-bar),
   for CACC also the same policy's sampled and mixed read-outs on the same seeds
   (``sampled_*``, ``mixed_*``), and for ATSC the time-averaged queue, speed and intersection
-  delay and the mean trip delay (Table 2);
+  delay and the mean trip delay (Table 2); and what was evaluated: the checkpoint's path,
+  its step (``trained_steps``) and its SHA-256 (``checkpoint_sha256``);
 * CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step; ATSC
   ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip); columns in
   docs/environments.md, "CACC: recorded metrics" and "ATSC: recorded metrics".
@@ -20,6 +22,7 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import platform
 import sys
@@ -33,13 +36,16 @@ import torch
 
 import netmarl
 from netmarl.config import build
-from netmarl.envs import make, scenario_entry
+from netmarl.envs import env_config, make, scenario_entry, scenario_family
 from netmarl.envs.hold import HeldActions
 from netmarl.rollout import EpisodeResult, run_episodes
 
-__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows"]
+__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows", "check_evaluation",
+           "read_evaluation", "EvaluationError"]
 
 DEFAULT_SEEDS = tuple(range(2000, 2500, 10))
+#: the files of an ``eval/`` folder
+RESULT_FILES = ("summary.json", "episodes.csv", "traffic.csv", "trip.csv")
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -112,7 +118,13 @@ def traffic_summary(traffic: list[dict[str, Any]], trips: list[dict[str, Any]]
 def load_run(run_dir: Path, checkpoint: str | None = None
              ) -> tuple[Any, Any, int, dict[str, Any], Path]:
     """Run folder, config, trained steps, checkpoint state and the checkpoint's path (the
-    newest checkpoint that loads unless ``checkpoint`` names one)."""
+    newest checkpoint that loads unless ``checkpoint`` names one).
+
+    Raises:
+        CheckpointError: the checkpoint is not a training state, or it belongs to another run
+            (another scenario, algorithm or protocol setting; one line naming the first
+            difference; see :func:`check_checkpoint_belongs`).
+    """
     from netmarl.runconfig import TrainConfig
     from netmarl.runs import CheckpointError, RunDir
 
@@ -121,7 +133,7 @@ def load_run(run_dir: Path, checkpoint: str | None = None
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
     cfg = build(TrainConfig, run.read_config(), where=str(run.config_path))
     if checkpoint is not None:
-        state, source = run.load_checkpoint(checkpoint), Path(checkpoint)
+        state, source = run.load_checkpoint(checkpoint), Path(checkpoint).resolve()
     else:
         loaded = run.load_latest_valid()
         if loaded is None:
@@ -136,7 +148,81 @@ def load_run(run_dir: Path, checkpoint: str | None = None
     except (KeyError, TypeError, ValueError) as err:
         raise CheckpointError(f"checkpoint {source} is not a netmarl training checkpoint "
                               f"(no {err})") from None
+    check_checkpoint_belongs(state, source, cfg, run.path)
     return run, cfg, steps, state, source
+
+
+def _recorded_run(state: dict[str, Any], source: Path) -> dict[str, Any] | None:
+    """The run a checkpoint says it belongs to: its ``run`` record, or for a checkpoint
+    written before checkpoints carried one, the ``config.yaml`` of the run folder whose
+    ``checkpoints/`` holds it; None if neither says."""
+    from netmarl.runconfig import TrainConfig, run_identity
+    from netmarl.runs import RunDir
+
+    if isinstance(state.get("run"), dict):
+        return state["run"]
+    if source.parent.name != "checkpoints":
+        return None
+    owner = RunDir(source.parent.parent)
+    try:
+        return run_identity(build(TrainConfig, owner.read_config()))
+    except ValueError:  # no config there, or one that no longer validates
+        return None
+
+
+def check_checkpoint_belongs(state: dict[str, Any], source: Path, cfg: Any,
+                             run_path: Path) -> None:
+    """Refuse a checkpoint of another run: its scenario, algorithm or protocol settings must
+    equal the run's, so that its score is never filed under a run it does not belong to
+    (docs/reliability.md). The parameter shapes are checked when the policy loads it.
+
+    Raises:
+        CheckpointError: one line naming the first difference, or saying the checkpoint
+            records no run at all.
+    """
+    from netmarl.runconfig import run_identity
+    from netmarl.runs import CheckpointError
+
+    recorded = _recorded_run(state, source)
+    if recorded is None:
+        raise CheckpointError(f"checkpoint {source} records no run (no 'run' entry and no "
+                              "config.yaml beside its checkpoints/ folder), so it cannot be "
+                              f"filed under {run_path}")
+    expected = run_identity(cfg)
+    diffs = [f"{key} {recorded.get(key)!r} in the checkpoint vs {expected[key]!r} in the run"
+             for key in ("scenario", "algo") if recorded.get(key) != expected[key]]
+    if not diffs:  # the same algorithm: the same option names
+        theirs, ours = recorded.get("protocol") or {}, expected["protocol"]
+        diffs = [f"protocol.{key} {theirs.get(key)!r} in the checkpoint vs {ours.get(key)!r} "
+                 "in the run" for key in sorted(set(theirs) | set(ours))
+                 if theirs.get(key) != ours.get(key)]
+    if diffs:
+        raise CheckpointError(f"checkpoint {source} belongs to another run than {run_path}: "
+                              + "; ".join(diffs))
+
+
+def network_files(scenario: str, env_overrides: dict[str, Any]) -> dict[str, Any]:
+    """``net_file`` and ``route_files`` of an ATSC evaluation, as absolute paths (the
+    scenario's own files where not overridden; empty for CACC), for ``summary.json``."""
+    if scenario_family(scenario) != "atsc":
+        return {}
+
+    cfg = env_config(scenario, **env_overrides)
+    out: dict[str, Any] = {}
+    if getattr(cfg, "net_file", None):
+        out["net_file"] = str(Path(cfg.net_file).expanduser().resolve())
+    if getattr(cfg, "route_files", ()):
+        out["route_files"] = [str(Path(f).expanduser().resolve()) for f in cfg.route_files]
+    return out
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, as hex (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
@@ -167,7 +253,8 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     results, traffic, trips = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs,
                                    record, generator, decision_interval=cfg.decision_interval)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
-            "trained_steps": trained_steps, "checkpoint": source.name,
+            "trained_steps": trained_steps, "checkpoint": str(source),
+            "checkpoint_sha256": file_sha256(source), **network_files(cfg.scenario, cfg.env),
             "decision_interval": cfg.decision_interval}
     if platoon:  # the same policy sampled (torch seed 0) and mixed, beside the arg-max
         for name, how in (("sampled", {"greedy": False}), ("mixed", {"mixed": True})):
@@ -231,21 +318,28 @@ def write_evaluation(eval_dir: Path, meta: dict[str, Any], env_overrides: dict[s
                      results: list[EpisodeResult], traffic: list[dict[str, Any]],
                      trips: list[dict[str, Any]], cacc_traffic: bool, wall_s: float
                      ) -> dict[str, Any]:
-    """Write ``episodes.csv``, the traffic series and ``summary.json`` into ``eval_dir``."""
-    eval_dir.mkdir(parents=True, exist_ok=True)
+    """Write ``episodes.csv``, the traffic series and ``summary.json`` as one new ``eval_dir``.
+
+    The files are written into a folder beside ``eval_dir`` that then replaces it as a whole
+    (:func:`netmarl.runs.replaced_folder`): a kill leaves the previous evaluation complete,
+    never new files beside old ones. ``summary.json`` records each file's row count
+    (``rows``), which :func:`check_evaluation` compares when the folder is read.
+    """
+    from netmarl.runs import replaced_folder
+
     scenario = meta["scenario"]
-    write_rows(eval_dir / "episodes.csv", [
+    files: dict[str, list[dict[str, Any]]] = {"episodes.csv": [
         {"episode_seed": r.seed, "steps": r.steps, "mean_reward": r.mean_reward,
-         "std_reward": r.std_reward, "collided": r.collided} for r in results])
+         "std_reward": r.std_reward, "collided": r.collided} for r in results]}
     if cacc_traffic:
         # one recorded frame per decision (a held decision spans decision_interval steps)
         dt = make(scenario, **env_overrides).spec.control_interval * meta.get(
             "decision_interval", 1)
-        write_rows(eval_dir / "traffic.csv", _cacc_traffic_rows(results, dt))
+        files["traffic.csv"] = _cacc_traffic_rows(results, dt)
     if traffic:
-        write_rows(eval_dir / "traffic.csv", traffic)
+        files["traffic.csv"] = traffic
     if trips:
-        write_rows(eval_dir / "trip.csv", trips)
+        files["trip.csv"] = trips
     means = np.array([r.mean_reward for r in results])
     summary = {
         **meta, "episodes": len(results),
@@ -253,11 +347,124 @@ def write_evaluation(eval_dir: Path, meta: dict[str, Any], env_overrides: dict[s
         "mean_reward": float(means.mean()), "std_reward": float(means.std()),
         "collisions": int(sum(r.collided for r in results)),
         **traffic_summary(traffic, trips),
+        "rows": {name: len(rows) for name, rows in files.items()},
         "wall_s": round(wall_s, 2),
         "versions": _versions(),
     }
-    (eval_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    with replaced_folder(eval_dir) as new:
+        for name, rows in files.items():
+            write_rows(new / name, rows)
+        (new / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+class EvaluationError(ValueError):
+    """An ``eval/`` folder whose files disagree with each other (a torn evaluation)."""
+
+
+def _csv_seeds(path: Path) -> tuple[int, list[int]] | None:
+    """``(rows, episode seeds in row order)`` of a results CSV, or None if it is missing.
+
+    Raises:
+        EvaluationError: a row with fewer or more cells than the header (a cut last line).
+    """
+    try:
+        fh = open(path, newline="", encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    with fh:
+        reader = csv.reader(fh)
+        header = next(reader, [])
+        column = header.index("episode_seed") if "episode_seed" in header else None
+        seeds, rows = [], 0
+        for line, row in enumerate(reader, start=2):
+            if len(row) != len(header):
+                raise EvaluationError(f"{path} line {line} has {len(row)} of {len(header)} "
+                                      "cells (a torn write); evaluate the run again")
+            rows += 1
+            if column is not None:
+                seeds.append(int(float(row[column])))
+    return rows, seeds
+
+
+def check_evaluation(eval_dir: Path, summary: dict[str, Any]) -> None:
+    """Refuse an ``eval/`` whose files disagree with its ``summary.json``: every file the
+    summary counts (``rows``) must be there with that many rows, ``episodes.csv`` must list
+    the summary's episodes and seeds (``eval_seeds``), the traffic and trip files no other
+    seeds (traffic every one), and no row may be cut short. An evaluation written before the
+    counts existed is checked by its seeds.
+
+    Raises:
+        EvaluationError: one line naming the file and what disagrees.
+    """
+    seeds = summary.get("eval_seeds")
+    seeds = None if seeds is None else [int(s) for s in seeds]
+    counts = summary.get("rows", {})
+    where = f"{eval_dir}: "
+    again = "; evaluate the run again"
+    for name in ("episodes.csv", "traffic.csv", "trip.csv"):
+        found = _csv_seeds(eval_dir / name)
+        if found is None:
+            if name in counts:
+                raise EvaluationError(where + f"{name} is missing, summary.json counts "
+                                      f"{counts[name]} rows in it" + again)
+            continue
+        rows, file_seeds = found
+        if name in counts and rows != counts[name]:
+            raise EvaluationError(where + f"{name} has {rows} rows, summary.json says "
+                                  f"{counts[name]}" + again)
+        if name == "episodes.csv" and "episodes" in summary and rows != summary["episodes"]:
+            raise EvaluationError(where + f"episodes.csv has {rows} episodes, summary.json "
+                                  f"{summary['episodes']}" + again)
+        if seeds is None:
+            continue
+        if name == "episodes.csv" and file_seeds != seeds:
+            raise EvaluationError(where + f"episodes.csv has the seeds {_seed_span(file_seeds)}"
+                                  f", summary.json {_seed_span(seeds)}" + again)
+        extra = sorted(set(file_seeds) - set(seeds))
+        lacking = sorted(set(seeds) - set(file_seeds)) if name == "traffic.csv" else []
+        if extra or lacking:
+            what = (f"episode seed {extra[0]}, which summary.json does not list" if extra
+                    else f"no rows for episode seed {lacking[0]}")
+            raise EvaluationError(where + f"{name} has {what}" + again)
+
+
+def read_evaluation(eval_dir: Path) -> dict[str, Any] | None:
+    """The ``summary.json`` of an ``eval/`` folder after :func:`check_evaluation`; None if the
+    folder holds no results (never evaluated).
+
+    Raises:
+        EvaluationError: results files without a readable ``summary.json``, or files that
+            disagree (one line).
+    """
+    present = [n for n in RESULT_FILES if (eval_dir / n).is_file()]
+    if not present:
+        return None
+    try:
+        summary = json.loads((eval_dir / "summary.json").read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise EvaluationError(f"{eval_dir}: {', '.join(present)} without a summary.json (a "
+                              "torn evaluation); evaluate the run again") from None
+    except (OSError, ValueError) as err:
+        raise EvaluationError(f"{eval_dir}/summary.json is unreadable ({_first_line(err)}); "
+                              "evaluate the run again") from None
+    if not isinstance(summary, dict):
+        raise EvaluationError(f"{eval_dir}/summary.json holds no mapping; evaluate the run "
+                              "again")
+    check_evaluation(eval_dir, summary)
+    return summary
+
+
+def _first_line(err: BaseException) -> str:
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
+
+
+def _seed_span(seeds: list[int]) -> str:
+    """``2000..2490 (50)``, a short form of a seed list for messages."""
+    if not seeds:
+        return "none"
+    return f"{seeds[0]}..{seeds[-1]} ({len(seeds)})" if len(seeds) > 1 else str(seeds[0])
 
 
 def _versions() -> dict[str, str]:

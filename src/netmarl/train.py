@@ -32,6 +32,7 @@ from netmarl.runconfig import (
     make_env,
     make_policy,
     resolve_device,
+    run_identity,
     saved_config,
 )
 from netmarl.runs import CheckpointError, CsvLog, RunDir, RunDirError, ScalarLog, upgrade_csv_header
@@ -374,6 +375,7 @@ class Trainer:
                         "ep_len": torch.from_numpy(self.ep_len.copy())},
             "generator": self.generator.get_state(),
             "episode_seeds": torch.from_numpy(self.env.episode_seeds),
+            "run": run_identity(self.config),  # checked when evaluated under a run
         }
         if hasattr(self.env, "state_dict"):
             state["env"] = _to_tensors(self.env.state_dict())
@@ -521,6 +523,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
         trainer = Trainer(config, progress=progress)
         try:
             resumed = _resume(run, trainer, data)
+            run.apply_retention(config.keep_checkpoints)  # what a kill left beyond it
             if not resumed:
                 print(f"netmarl train: new run in {run.path} ({_budget_text(trainer)})")
             run.write_config(data)
