@@ -9,7 +9,8 @@ simulator starts. Unknown keys and out-of-range values are one-line :class:`Conf
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
+from difflib import get_close_matches
 from pathlib import Path
 from typing import Any, Literal
 
@@ -19,12 +20,13 @@ from pydantic import Field, model_validator
 from netmarl.algos import algorithm_names
 from netmarl.algos.a2c import A2CConfig
 from netmarl.config import ConfigError, StrictModel, build
-from netmarl.envs import env_config, make, scenario_names
+from netmarl.envs import env_config, env_keys, make, scenario_names
 from netmarl.envs.hold import HeldActions
 from netmarl.presets import PAPER, load_preset
 
-__all__ = ["TrainConfig", "RESUMABLE_KEYS", "resolve_config", "resolve_device", "make_env",
-           "default_run_dir", "saved_config"]
+__all__ = ["TrainConfig", "RESUMABLE_KEYS", "SECTIONS", "resolve_config", "resolve_device",
+           "make_env", "default_run_dir", "saved_config", "override_keys", "check_override_keys",
+           "env_overrides"]
 
 #: config keys a resumed run may change: the budget, fault tolerance, and settings that change
 #: neither the training data nor its random streams (test-episode logging, compilation)
@@ -114,6 +116,102 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
+#: the config sections ``--set`` reaches into with a dotted key (``env.n_vehicles``)
+SECTIONS = ("env", "a2c", "protocol")
+#: top-level config keys that their own command-line flags choose, never ``--set``
+FLAG_KEYS = ("scenario", "algo", "preset")
+
+
+def override_keys(scenario: str, algo: str | None = None) -> dict[str, list[str]]:
+    """The keys ``--set`` takes, by section: ``""`` (the top-level keys), then ``env``, ``a2c``
+    and (with ``algo``) ``protocol``, each key spelt as on the command line
+    (``env.n_vehicles``).
+
+    Raises:
+        ValueError: an unknown scenario or algorithm (one line).
+    """
+    out = {"": [key for key in TrainConfig.model_fields if key not in FLAG_KEYS],
+           "env": [f"env.{key}" for key in env_keys(scenario)],
+           "a2c": [f"a2c.{key}" for key in A2CConfig.model_fields]}
+    if algo is not None:
+        from netmarl.algos import protocol_class
+
+        out["protocol"] = [f"protocol.{key}" for key in protocol_class(algo).Options.model_fields]
+    return out
+
+
+def check_override_keys(keys: Iterable[str], scenario: str, algo: str | None = None,
+                        sections: Sequence[str] = ("", *SECTIONS), command: str | None = None
+                        ) -> None:
+    """Refuse any ``--set`` key that ``command`` does not take, before a value is looked at.
+
+    Every command spells keys the same way: top-level keys bare (``seed``), the others dotted
+    with their section (``env.flow_rate``, ``a2c.lr``, ``protocol.imag_weight``). ``sections``
+    are those ``command`` takes (``""``: the top-level keys); evaluation takes ``env`` alone.
+    ``command`` names the command in the message (default: none).
+
+    Raises:
+        ConfigError: one line naming the key, a near spelling (``did you mean
+            env.net_file?``) and the valid keys in the command line's spelling.
+    """
+    known = override_keys(scenario, algo if "protocol" in sections else None)
+    valid = [key for section in sections for key in known.get(section, [])]
+    for key in keys:
+        head = _head(key)
+        if head not in valid:
+            where = f"{command} --set {key}" if command else f"--set {key}"
+            raise ConfigError(f"{where}: " + _refusal(key, head, known, sections, valid, algo,
+                                                       command or "this command"))
+
+
+def _head(key: str) -> str:
+    """The part of a ``--set`` key that names a config field: ``env.neighbors`` of
+    ``env.neighbors.nt1``, the key itself where it starts with no section."""
+    section, _, rest = key.partition(".")
+    return f"{section}.{rest.partition('.')[0]}" if section in SECTIONS and rest else key
+
+
+def _refusal(key: str, head: str, known: dict[str, list[str]], sections: Sequence[str],
+             valid: list[str], algo: str | None, command: str) -> str:
+    """Why ``key`` is refused, with the nearest valid spelling (one line)."""
+    section = head.partition(".")[0] if "." in head else ""
+    if key in FLAG_KEYS:
+        return f"{key} is chosen with --{key}, not with --set"
+    if any(head in keys for keys in known.values()) or section in set(SECTIONS) - set(sections):
+        return (f"{command} takes {_spelling(sections)} only ({head} is a training setting, "
+                "which a trained run keeps)")
+    if section == "protocol" and algo is not None and not known.get("protocol"):
+        return f"protocol ({algo}) takes no options"
+    dotted = [k for k in valid if k.rpartition(".")[2] == key]
+    if dotted:
+        return f"unknown key; did you mean {' or '.join(dotted)}?"
+    if section in SECTIONS:
+        listed = known[section]
+    elif "" in sections:
+        listed = known[""] + [f"{s}.KEY" for s in sections if s]
+    else:
+        listed = valid
+    fields = {k.rpartition(".")[2]: k for k in listed}
+    near = get_close_matches(head.rpartition(".")[2], list(fields), n=1)
+    hint = f"did you mean {fields[near[0]]}? " if near else ""
+    return f"unknown key; {hint}valid: {', '.join(listed)}"
+
+
+def _spelling(sections: Sequence[str]) -> str:
+    return ", ".join(f"{s}.KEY" if s else "top-level keys" for s in sections)
+
+
+def env_overrides(overrides: Mapping[str, Any], scenario: str, command: str = "evaluate"
+                  ) -> dict[str, Any]:
+    """Dotted ``env.KEY`` overrides (``{"env.flow_rate": 500}``) as the scenario's own keys
+    (``{"flow_rate": 500}``), after :func:`check_override_keys` with ``env`` alone."""
+    check_override_keys(overrides, scenario, sections=("env",), command=command)
+    nested: dict[str, Any] = {}
+    for key, value in overrides.items():
+        _set_dotted(nested, key, value)
+    return dict(nested.get("env", {}))
+
+
 def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None = None,
                    preset: str = PAPER) -> TrainConfig:
     """Preset + dotted overrides (``{"a2c.lr": 1e-3, "protocol.imag_weight": 10}``), validated.
@@ -124,6 +222,7 @@ def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None
     if "preset" in (overrides or {}):
         raise ConfigError("'preset' names where the settings came from; choose it with "
                           "--preset (resolve_config(..., preset=...)), not as an override")
+    check_override_keys(overrides or {}, scenario, algo)
     for key, value in (overrides or {}).items():
         _set_dotted(data, key, value)
     cfg = build(TrainConfig, data, where="train config")

@@ -15,7 +15,7 @@ from typing import Any
 
 from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError
 
-__all__ = ["make", "make_parallel_env", "env_config", "SCENARIOS", "ScenarioEntry",
+__all__ = ["make", "make_parallel_env", "env_config", "env_keys", "SCENARIOS", "ScenarioEntry",
            "BatchedEnv", "EnvSpec", "EnvStateError", "scenario_names", "scenario_entry",
            "scenario_family"]
 
@@ -132,6 +132,22 @@ def env_config(name: str, **overrides: Any) -> Any:
     if "scenario" in overrides:
         raise ValueError("'scenario' is set by the scenario name, not as an override")
     return _load(entry.config)(name, **overrides)
+
+
+#: each family's config schema, read for its keys without building a config
+_SCHEMAS = {"cacc": "netmarl.envs.cacc:CACCConfig", "atsc": "netmarl.envs.atsc.config:ATSCConfig"}
+
+
+def env_keys(name: str) -> list[str]:
+    """The keys scenario ``name`` takes as overrides (``env.KEY`` on the command line), read
+    from its config schema without building a config (``atsc_custom`` needs its files to build
+    one).
+
+    Raises:
+        ValueError: an unknown scenario (one line listing the valid ones).
+    """
+    schema = _load(_SCHEMAS[scenario_entry(name).family])
+    return [key for key in schema.model_fields if key != "scenario"]
 
 
 def make(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
