@@ -91,6 +91,11 @@ class CACCConfig(StrictModel):
     collision_headway: float = Field(10.0, ge=0, description="soft-collision headway (m)")
     speed_diff_scale: float = Field(5.0, gt=0, description="VDIFF of features 2 and 3 (m/s)")
     slowdown_seconds: float = Field(30.0, gt=0, description="leader slow-down duration (s)")
+    initial_low: float = Field(
+        1.5, gt=0, description="start of an episode with draw U: catch-up's first gap is "
+        "h* (initial_low + initial_span U), slow-down's starting speed v* times the same")
+    initial_span: float = Field(1.0, ge=0, description="width of that start's range (see "
+                                "initial_low)")
     done_granularity: int = Field(60, ge=1, description="collided episodes end at multiples")
     fix_reference_quirks: bool = Field(False, description="cap slow-down initial speed at v_max")
     default_seed: int = Field(12, ge=0, description="episode seed when reset() gets none")
@@ -172,13 +177,14 @@ class CACCEnv(BatchedEnv):
         K, N, T = len(seeds), cfg.n_vehicles, cfg.episode_steps
         # One legacy-MT19937 uniform per episode, as the reference's np.random.seed(s); rand().
         draws = np.array([np.random.RandomState(int(s)).rand() for s in seeds])
+        start = cfg.initial_low + cfg.initial_span * draws  # [K]: 1.5 + U by default
         h = np.full((K, N), cfg.headway_target)
         v0 = np.full((K, T + 1), cfg.speed_target)
         if cfg.scenario == "catchup":
-            h[:, 0] = cfg.headway_target * (1.5 + draws)
+            h[:, 0] = cfg.headway_target * start
             v = np.full((K, N), cfg.speed_target)
         else:
-            v_init = cfg.speed_target * (1.5 + draws)
+            v_init = cfg.speed_target * start
             if cfg.fix_reference_quirks:
                 v_init = np.minimum(v_init, cfg.speed_max)
             v = np.repeat(v_init[:, None], N, axis=1)
