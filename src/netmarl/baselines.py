@@ -9,8 +9,8 @@
   rest of its 60-step block), which is why the reproduction reports them beside the learned
   methods.
 
-Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` so that ``netmarl report`` shows
-them in the same tables.
+Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` (``conditions/<name>/`` beside it
+under changed conditions) so that ``netmarl report`` shows them in the same tables.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 from netmarl.envs import env_config, scenario_entry, scenario_family
 from netmarl.envs.base import BatchedEnv
-from netmarl.evaluate import DEFAULT_SEEDS, play, write_evaluation
+from netmarl.evaluate import DEFAULT_SEEDS, condition_dir, condition_name, play, write_evaluation
 
 __all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "make_controller",
            "evaluate_controller"]
@@ -77,18 +77,35 @@ def make_controller(name: str, env: BatchedEnv) -> Any:
 
 def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs",
                         seeds: Sequence[int] = DEFAULT_SEEDS, num_envs: int | None = None,
-                        env_overrides: dict[str, Any] | None = None, record: bool = True
+                        env_overrides: dict[str, Any] | None = None, record: bool = True,
+                        conditions: dict[str, Any] | None = None, name: str | None = None
                         ) -> dict[str, Any]:
-    """Evaluate a baseline on ``seeds``; writes ``<root>/<scenario>/<controller>/seed0/eval``."""
-    overrides = dict(env_overrides or {})
+    """Evaluate a baseline on ``seeds``; writes ``<root>/<scenario>/<controller>/seed0/eval``.
+
+    ``env_overrides`` are the scenario's settings (a trained run's, to compare with it);
+    ``conditions`` changes them as ``netmarl.evaluate.evaluate`` does for a run, filed
+    beside in ``seed0/conditions/<name>/`` (default name: the overrides', so that a run and
+    a controller evaluated under the same overrides share it).
+    """
+    conditions = dict(conditions or {})
+    overrides = {**(env_overrides or {}), **conditions}
     env_config(scenario, **overrides)  # validate before anything starts
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
+    folder = Path(root) / scenario / controller / "seed0"
+    meta: dict[str, Any] = {"scenario": scenario, "algo": controller, "seed": 0,
+                            "trained_steps": 0}
+    eval_dir = folder / "eval"
+    if conditions or name is not None:
+        if not conditions:
+            raise ValueError("--name names an evaluation under changed conditions; give them "
+                             "with --set env.KEY=VALUE")
+        name = condition_name(conditions) if name is None else name
+        eval_dir = condition_dir(folder, name, conditions)
+        meta.update(condition=name, env_overrides=conditions)
     t0 = time.perf_counter()
     results, traffic, trips = play(lambda env: make_controller(controller, env), scenario,
                                    overrides, seeds, num_envs, record)
-    eval_dir = Path(root) / scenario / controller / "seed0" / "eval"
-    meta = {"scenario": scenario, "algo": controller, "seed": 0, "trained_steps": 0}
     return write_evaluation(eval_dir, meta, overrides, results, traffic, trips,
                             scenario_entry(scenario).records == "platoon" and record,
                             time.perf_counter() - t0)

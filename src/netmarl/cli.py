@@ -112,7 +112,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from netmarl.evaluate import DEFAULT_SEEDS, evaluate, parse_seeds
+    from netmarl.evaluate import DEFAULT_SEEDS, parse_seeds
 
     seeds = parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
     if args.episodes is not None:
@@ -120,18 +120,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
         seeds = seeds[: args.episodes] if args.seeds else [2000 + 10 * k
                                                             for k in range(args.episodes)]
-    if args.controller:
-        from netmarl.baselines import evaluate_controller
-
-        if not args.scenario or args.run_dir:
-            raise ValueError("--controller needs --scenario and no RUN_DIR")
-        summary = evaluate_controller(args.scenario, args.controller, args.root, seeds,
-                                      num_envs=args.envs, env_overrides=_overrides(args.set))
-        args.run_dir = str(Path(args.root) / args.scenario / args.controller / "seed0")
-    elif not args.run_dir:
-        raise ValueError("give a RUN_DIR, or --controller with --scenario")
-    else:
-        summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint)
+    summary, folder = _evaluation(args, seeds)
     extra = "".join(f", {k} {summary[k]:.2f}" for k in
                     ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
     if "sampled_mean_reward" in summary:
@@ -147,8 +136,48 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         where = f" ({CONTROLLER_NOTES[args.controller]})"
     print(f"{summary['scenario']} {summary['algo']}{where}: mean reward per step "
           f"{summary['mean_reward']:.2f} +- {summary['std_reward']:.2f} over "
-          f"{summary['episodes']} episodes{extra} -> {Path(args.run_dir) / 'eval'}")
+          f"{summary['episodes']} episodes{extra} -> {folder}")
     return 0
+
+
+def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, object], Path]:
+    """Run the evaluation ``netmarl evaluate`` asks for; its summary and its folder.
+
+    ``--set`` takes ``env.KEY=VALUE`` as every command does. With a RUN_DIR, the run's own
+    settings are the base and ``--set`` changes the conditions (filed under
+    ``conditions/<name>/``); with ``--controller --scenario`` alone, ``--set`` gives the
+    scenario's settings (filed in ``eval/``, or under ``--name`` as a condition).
+    """
+    from netmarl.evaluate import CONDITIONS_DIR, evaluate, read_run_config
+    from netmarl.runconfig import env_overrides
+
+    pairs = _overrides(args.set)
+    if args.run_dir and args.scenario:
+        raise ValueError("give a RUN_DIR or --scenario, not both (a run knows its scenario)")
+    if args.run_dir:
+        cfg = read_run_config(args.run_dir)
+        scenario, base = cfg.scenario, cfg.env
+    elif args.controller and args.scenario:
+        scenario, base = args.scenario, {}
+    else:
+        raise ValueError("give a RUN_DIR, or --controller with --scenario")
+    changes = env_overrides(pairs, scenario)
+    if args.controller:
+        from netmarl.baselines import evaluate_controller
+
+        if not args.run_dir and args.name is None:  # the scenario's own settings
+            base, changes = changes, {}
+        summary = evaluate_controller(scenario, args.controller, args.root, seeds,
+                                      num_envs=args.envs, env_overrides=base,
+                                      conditions=changes, name=args.name)
+        parent = Path(args.root) / scenario / args.controller / "seed0"
+    else:
+        summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint,
+                           env_overrides=changes, name=args.name)
+        parent = Path(args.run_dir)
+    condition = summary.get("condition")
+    folder = parent / CONDITIONS_DIR / str(condition) if condition else parent / "eval"
+    return summary, folder
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
@@ -191,18 +220,30 @@ def build_parser() -> argparse.ArgumentParser:
         description="Evaluate a trained run (or a baseline controller) on held-out seeds. CACC: "
                     "the arg-max policy (Table 1), beside the same policy sampled and its "
                     "mixed read-out (each follower's expected OVM gains); ATSC: sampled "
-                    "actions. Writes RUN_DIR/eval/ (summary.json, episodes.csv, traffic.csv).")
-    ev.add_argument("run_dir", nargs="?", help="a run folder written by `netmarl train`")
+                    "actions. Writes RUN_DIR/eval/ (summary.json, episodes.csv, traffic.csv). "
+                    "With --set env.KEY=VALUE a run is evaluated under changed conditions "
+                    "(demand, route files, episode length, CACC starts) that keep its agents, "
+                    "spaces and graph, filed in RUN_DIR/conditions/<name>/; `netmarl report` "
+                    "sets them beside the controllers' under the same --set.")
+    ev.add_argument("run_dir", nargs="?", help="a run folder written by `netmarl train`; with "
+                    "--controller, the controller is evaluated under this run's settings")
     ev.add_argument("--episodes", type=int, help="number of episodes (default 50)")
     ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
     ev.add_argument("--envs", type=int, help="copies evaluated together")
     ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
     ev.add_argument("--controller", help="evaluate a non-learning baseline instead of a run: "
-                    "greedy, fixed_time (ATSC), ovm_0..ovm_3 (CACC constant OVM level)")
-    ev.add_argument("--scenario", help="scenario of --controller")
+                    "greedy, max_pressure, fixed_time (ATSC), ovm_0..ovm_3 (CACC constant OVM "
+                    "level)")
+    ev.add_argument("--scenario", help="scenario of --controller (or give a RUN_DIR)")
     ev.add_argument("--root", default="runs", help="runs root for --controller results")
-    ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="scenario override for --controller, e.g. episode_seconds=900")
+    ev.add_argument("--set", action="append", default=[], metavar="env.KEY=VALUE",
+                    help="an environment setting, dotted as for train and sweep (e.g. "
+                    "env.flow_rate=500, env.initial_low=2.5); the bare form (flow_rate=500) is "
+                    "refused, since train takes top-level keys bare. With a RUN_DIR: a changed "
+                    "condition, refused if it changes the run's agents, spaces or graph. With "
+                    "--controller --scenario: the scenario's settings (repeatable)")
+    ev.add_argument("--name", help="folder name of the evaluation under --set "
+                    "(default: key=value of each override, joined by __)")
     try:  # sweep / plot / report live with the experiment tooling
         from netmarl.experiments.cli import register
     except ImportError:

@@ -20,11 +20,13 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import platform
+import re
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,13 +36,19 @@ import torch
 import netmarl
 from netmarl.algos import build_policy
 from netmarl.config import build
-from netmarl.envs import make, scenario_entry
+from netmarl.envs import env_config, make, scenario_entry
 from netmarl.envs.hold import HeldActions
 from netmarl.rollout import EpisodeResult, run_episodes
 
-__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows"]
+__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows", "CONDITIONS_DIR",
+           "condition_name", "condition_dir", "check_same_spaces", "read_run_config"]
 
 DEFAULT_SEEDS = tuple(range(2000, 2500, 10))
+#: the folder, beside ``eval/``, of a run's evaluations under changed conditions
+CONDITIONS_DIR = "conditions"
+#: a condition's folder name: letters, digits and ``_ . = + -`` only, at most this long
+_CONDITION_CHARS = re.compile(r"[^A-Za-z0-9_.=+-]")
+_CONDITION_LENGTH = 120
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -142,7 +150,8 @@ def load_run(run_dir: Path, checkpoint: str | None = None
 
 def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
              num_envs: int | None = None, checkpoint: str | None = None,
-             record: bool = True) -> dict[str, Any]:
+             record: bool = True, env_overrides: Mapping[str, Any] | None = None,
+             name: str | None = None) -> dict[str, Any]:
     """Evaluate the run in ``run_dir`` on ``seeds``; returns (and writes) the summary.
 
     Args:
@@ -151,11 +160,19 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
         num_envs: copies evaluated together (default: all seeds at once for CACC, 1 for ATSC).
         checkpoint: a checkpoint file (default: the newest that loads).
         record: write the per-step / per-second traffic series.
+        env_overrides: scenario keys changed from the run's own (``{"flow_rate": 500}``):
+            the trained policy evaluated under other conditions, filed apart in
+            ``<run_dir>/conditions/<name>/`` with the overrides in its ``summary.json``;
+            refused where they change the agents, spaces or graph (:func:`check_same_spaces`).
+        name: the condition's folder name (default: :func:`condition_name` of the overrides).
     """
     from netmarl.train import load_policy_state
 
     run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
     platoon = scenario_entry(cfg.scenario).records == "platoon"
+    settings, eval_dir, condition = cfg.env, run.eval_dir, {}
+    if env_overrides or name is not None:
+        settings, eval_dir, condition = _run_condition(run.path, cfg, env_overrides or {}, name)
 
     def frozen_policy(env: Any) -> Any:
         policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
@@ -166,22 +183,140 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
 
     generator = torch.Generator().manual_seed(0)  # the reference evaluates with torch seed 0
     t0 = time.perf_counter()
-    results, traffic, trips = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs,
+    results, traffic, trips = play(frozen_policy, cfg.scenario, settings, seeds, num_envs,
                                    record, generator, decision_interval=cfg.decision_interval)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
             "trained_steps": trained_steps, "checkpoint": source.name,
-            "decision_interval": cfg.decision_interval}
+            "decision_interval": cfg.decision_interval, **condition}
     if platoon:  # the same policy sampled (torch seed 0) and mixed, beside the arg-max
         for name, how in (("sampled", {"greedy": False}), ("mixed", {"mixed": True})):
-            other, _, _ = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs, False,
+            other, _, _ = play(frozen_policy, cfg.scenario, settings, seeds, num_envs, False,
                                torch.Generator().manual_seed(0),
                                decision_interval=cfg.decision_interval, **how)
             means = np.array([r.mean_reward for r in other])
             meta.update({f"{name}_mean_reward": float(means.mean()),
                          f"{name}_std_reward": float(means.std()),
                          f"{name}_collisions": int(sum(r.collided for r in other))})
-    return write_evaluation(run.eval_dir, meta, cfg.env, results, traffic, trips,
+    return write_evaluation(eval_dir, meta, settings, results, traffic, trips,
                             platoon and record, time.perf_counter() - t0)
+
+
+def _run_condition(run_path: Path, cfg: Any, env_overrides: Mapping[str, Any],
+                   name: str | None) -> tuple[dict[str, Any], Path, dict[str, Any]]:
+    """The env settings, folder and summary entries of a run's evaluation under changed
+    conditions (see :func:`evaluate`)."""
+    if not env_overrides:
+        raise ValueError("--name names an evaluation under changed conditions; give them with "
+                         "--set env.KEY=VALUE")
+    overrides = dict(env_overrides)
+    settings = check_same_spaces(cfg, overrides)
+    name = condition_name(overrides) if name is None else name
+    folder = condition_dir(run_path, name, overrides)
+    return settings, folder, {"condition": name, "env_overrides": overrides}
+
+
+def read_run_config(run_dir: str | Path) -> Any:
+    """The :class:`~netmarl.runconfig.TrainConfig` of a run folder, without its checkpoints.
+
+    Raises:
+        FileNotFoundError: ``run_dir`` holds no ``config.yaml``.
+    """
+    from netmarl.runconfig import TrainConfig
+    from netmarl.runs import RunDir
+
+    run = RunDir(run_dir)
+    if not run.config_path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
+    return build(TrainConfig, run.read_config(), where=str(run.config_path))
+
+
+def _value_text(value: Any) -> str:
+    """One override value as a folder-name fragment: ``500``, ``0.5``, ``true``, a file's
+    name for a path, list items joined by ``+``."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    if isinstance(value, (list, tuple)):
+        return "+".join(_value_text(v) for v in value)
+    if isinstance(value, str) and "/" in value:
+        return Path(value).name
+    return str(value)
+
+
+def condition_name(env_overrides: Mapping[str, Any]) -> str:
+    """The folder name of an evaluation under ``env_overrides``: ``key=value`` per override,
+    sorted by key and joined by ``__`` (``episode_seconds=90__initial_low=2.5``), so that a
+    run and a controller evaluated with the same ``--set`` share it. Names longer than 120
+    characters are cut and end in a hash of the whole."""
+    text = "__".join(f"{key}={_value_text(env_overrides[key])}" for key in sorted(env_overrides))
+    text = _CONDITION_CHARS.sub("-", text)
+    if len(text) > _CONDITION_LENGTH:
+        digest = hashlib.sha1(text.encode()).hexdigest()[:10]
+        text = f"{text[:_CONDITION_LENGTH - 11]}-{digest}"
+    return text
+
+
+def condition_dir(parent: str | Path, name: str, env_overrides: Mapping[str, Any]) -> Path:
+    """``<parent>/conditions/<name>/``, checked: a plain name, and a folder that holds nothing
+    or an evaluation under the same overrides (which is then replaced).
+
+    Raises:
+        ValueError: a name with other characters, or a folder of other overrides (one line).
+    """
+    if not name or name in (".", "..") or _CONDITION_CHARS.search(name):
+        raise ValueError(f"--name {name!r}: use letters, digits and _ . = + - only")
+    folder = Path(parent) / CONDITIONS_DIR / name
+    try:
+        held = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return folder
+    wanted = json.loads(json.dumps(dict(env_overrides)))  # tuples as lists, as stored
+    if held.get("env_overrides") != wanted:
+        raise ValueError(f"{folder} holds an evaluation under other overrides "
+                         f"({held.get('env_overrides')}); give another --name")
+    return folder
+
+
+def _env_facts(scenario: str, settings: Mapping[str, Any]) -> dict[str, Any]:
+    """What a trained policy is built for: agents, state and action sizes, neighbour graph
+    and (ATSC) the green phases behind each action, read from one copy of the env."""
+    env = make(scenario, num_envs=1, mode="test", **settings)
+    try:
+        spec = env.spec
+        return {"agents": spec.agent_ids, "observation sizes": spec.obs_sizes,
+                "action sizes": spec.action_sizes,
+                "neighbour graph": env.graph.listed_neighbors,
+                "signal phases": spec.extras.get("phases")}
+    finally:
+        env.close()
+
+
+def check_same_spaces(cfg: Any, env_overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The run's env settings with ``env_overrides`` on top, refused where they change the
+    trained policy's agents, spaces or graph, or end an episode off a decision boundary.
+
+    Returns:
+        The combined env settings.
+
+    Raises:
+        ValueError: one line naming the overrides and what they change.
+    """
+    from netmarl.runconfig import _check_decision_interval, _check_written_paths
+
+    changed = {**cfg.env, **env_overrides}
+    _check_written_paths(changed)
+    _check_decision_interval(cfg.decision_interval, env_config(cfg.scenario, **changed))
+    before, after = _env_facts(cfg.scenario, cfg.env), _env_facts(cfg.scenario, changed)
+    differ = [what for what in before if before[what] != after[what]]
+    if differ:
+        what = ", ".join(f"env.{k}={_value_text(v)}" for k, v in env_overrides.items())
+        n_before, n_after = len(before["agents"]), len(after["agents"])
+        if n_before != n_after:
+            differ[0] = f"agents ({n_before} -> {n_after})"
+        raise ValueError(f"{what} changes the run's {', '.join(differ)}: a trained policy is "
+                         "evaluated on the graph and spaces it was trained on")
+    return changed
 
 
 def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],

@@ -7,6 +7,7 @@ One training run lives in ``runs/<scenario>/<algo>/seed<k>/``::
     tb/              TensorBoard scalars (ScalarLog)
     checkpoints/     ckpt_<step:010d>.pt, written atomically, loaded with weights_only=True
     eval/            evaluation results
+    conditions/      evaluations under changed env settings, one folder each (netmarl.evaluate)
     .lock            flock()-ed by the process that trains in the folder
 
 Every failure a user can cause (unwritable folder, a path escaping the run root, a config that does
@@ -438,7 +439,8 @@ class RunDir:
         return self
 
     def clear(self) -> None:
-        """Delete this run's files (config, train.csv, tb/, checkpoints/, eval/) to start over.
+        """Delete this run's files (config, train.csv, tb/, checkpoints/, eval/, conditions/)
+        to start over.
 
         Other files in the folder are left alone. The lock must be held, so a running run is
         never wiped.
@@ -450,7 +452,7 @@ class RunDir:
             raise RuntimeError(f"clear() needs the lock on {self.path}; call acquire() first")
         for file in (self.config_path, self.train_csv):
             file.unlink(missing_ok=True)
-        for folder in (self.tb_dir, self.checkpoint_dir, self.eval_dir):
+        for folder in (self.tb_dir, self.checkpoint_dir, self.eval_dir, self.path / "conditions"):
             shutil.rmtree(folder, ignore_errors=True)
         self.create()
 
