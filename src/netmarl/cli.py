@@ -143,10 +143,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, object], Path]:
     """Run the evaluation ``netmarl evaluate`` asks for; its summary and its folder.
 
-    ``--set`` takes ``env.KEY=VALUE`` as every command does. With a RUN_DIR, the run's own
-    settings are the base and ``--set`` changes the conditions (filed under
-    ``conditions/<name>/``); with ``--controller --scenario`` alone, ``--set`` gives the
-    scenario's settings (filed in ``eval/``, or under ``--name`` as a condition).
+    ``--set`` takes ``env.KEY=VALUE`` as every command does and changes the conditions from
+    a base: a RUN_DIR's own settings (for the run, or with ``--controller`` for a controller),
+    else the scenario's defaults. Without ``--set`` the evaluation goes to ``eval/``, with it
+    to ``conditions/<name>/``, so that a run and a controller evaluated with the same
+    ``--set`` on the same base share a condition.
     """
     from netmarl.evaluate import CONDITIONS_DIR, evaluate, read_run_config
     from netmarl.runconfig import env_overrides
@@ -165,8 +166,6 @@ def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, o
     if args.controller:
         from netmarl.baselines import evaluate_controller
 
-        if not args.run_dir and args.name is None:  # the scenario's own settings
-            base, changes = changes, {}
         summary = evaluate_controller(scenario, args.controller, args.root, seeds,
                                       num_envs=args.envs, env_overrides=base,
                                       conditions=changes, name=args.name)
@@ -223,10 +222,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "actions. Writes RUN_DIR/eval/ (summary.json, episodes.csv, traffic.csv). "
                     "With --set env.KEY=VALUE a run is evaluated under changed conditions "
                     "(demand, route files, episode length, CACC starts) that keep its agents, "
-                    "spaces and graph, filed in RUN_DIR/conditions/<name>/; `netmarl report` "
-                    "sets them beside the controllers' under the same --set.")
+                    "spaces and graph, filed in RUN_DIR/conditions/<name>/; a controller with "
+                    "the same --set (on the same RUN_DIR, or the scenario's defaults) lands in "
+                    "the same <name>, and `netmarl report` sets them side by side.")
     ev.add_argument("run_dir", nargs="?", help="a run folder written by `netmarl train`; with "
-                    "--controller, the controller is evaluated under this run's settings")
+                    "--controller, the controller is evaluated under this run's settings (the "
+                    "way to a controller on an atsc_custom network)")
     ev.add_argument("--episodes", type=int, help="number of episodes (default 50)")
     ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
     ev.add_argument("--envs", type=int, help="copies evaluated together")
@@ -237,11 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--scenario", help="scenario of --controller (or give a RUN_DIR)")
     ev.add_argument("--root", default="runs", help="runs root for --controller results")
     ev.add_argument("--set", action="append", default=[], metavar="env.KEY=VALUE",
-                    help="an environment setting, dotted as for train and sweep (e.g. "
-                    "env.flow_rate=500, env.initial_low=2.5); the bare form (flow_rate=500) is "
-                    "refused, since train takes top-level keys bare. With a RUN_DIR: a changed "
-                    "condition, refused if it changes the run's agents, spaces or graph. With "
-                    "--controller --scenario: the scenario's settings (repeatable)")
+                    help="a changed environment setting, dotted as for train and sweep "
+                    "(env.flow_rate=500, env.initial_low=2.5); the bare form (flow_rate=500) "
+                    "is refused, since train and sweep read bare keys as top-level ones. A "
+                    "run refuses one that changes its agents, spaces or graph (repeatable)")
     ev.add_argument("--name", help="folder name of the evaluation under --set "
                     "(default: key=value of each override, joined by __)")
     try:  # sweep / plot / report live with the experiment tooling

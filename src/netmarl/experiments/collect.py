@@ -16,7 +16,10 @@ The tables (lists of flat dict rows, exported by :func:`export_tables` as CSV an
   (the reference notebook's ``rolling(60)``), kept every 10 s;
 * ``cacc_episode``: per CACC scenario and algorithm (grid variants left out), the headway and
   speed of every vehicle over the first evaluation episode of the lowest seed, at most
-  :data:`EPISODE_POINTS` evenly spaced steps.
+  :data:`EPISODE_POINTS` evenly spaced steps;
+* ``conditions``: one row per run and evaluation under changed conditions
+  (``conditions/<name>/summary.json``, see :mod:`netmarl.evaluate`): the condition's name, its
+  env overrides (JSON) and the same summary metrics as ``runs``.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from netmarl.experiments.stats import moving_average, moving_std, subsample_indi
 __all__ = ["Run", "find_runs", "collect_tables", "export_tables", "load_tables", "read_tables",
            "TABLE_NAMES", "SUMMARY_METRICS"]
 
-TABLE_NAMES = ("runs", "curves", "atsc_traffic", "cacc_episode")
+TABLE_NAMES = ("runs", "curves", "atsc_traffic", "cacc_episode", "conditions")
 SUMMARY_METRICS = ("mean_reward", "std_reward", "collisions", "sampled_mean_reward",
                    "sampled_collisions", "mixed_mean_reward", "mixed_collisions",
                    "avg_queue_length",
@@ -67,6 +70,7 @@ class Run:
         seed: run seed.
         config: ``config.yaml`` (empty for evaluation-only controllers).
         summary: ``eval/summary.json``, or None if not evaluated.
+        conditions: condition name -> its ``conditions/<name>/summary.json``.
     """
 
     path: Path
@@ -76,6 +80,7 @@ class Run:
     seed: int
     config: dict[str, Any] = field(default_factory=dict)
     summary: dict[str, Any] | None = None
+    conditions: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -96,12 +101,14 @@ def _read_yaml(path: Path) -> dict[str, Any]:
 def _make_run(path: Path) -> Run:
     config = _read_yaml(path / "config.yaml")
     summary = _read_json(path / "eval" / "summary.json")
-    known = {**(summary or {}), **config}
+    conditions = {p.parent.name: s for p in sorted(path.glob("conditions/*/summary.json"))
+                  if (s := _read_json(p)) is not None}
+    known = {**next(iter(conditions.values()), {}), **(summary or {}), **config}
     match = _SEED_RE.match(path.name)
     seed = known.get("seed", int(match.group(1)) if match else 0)
     scenario = str(known.get("scenario", path.parent.parent.name))
     algo = str(known.get("algo", path.parent.name))
-    return Run(path, scenario, algo, path.parent.name, int(seed), config, summary)
+    return Run(path, scenario, algo, path.parent.name, int(seed), config, summary, conditions)
 
 
 def find_runs(root: str | Path) -> list[Run]:
@@ -111,6 +118,8 @@ def find_runs(root: str | Path) -> list[Run]:
         raise FileNotFoundError(f"{root} is not a folder")
     folders = {p.parent for p in root.rglob("config.yaml")}
     folders |= {p.parent.parent for p in root.rglob("summary.json") if p.parent.name == "eval"}
+    folders |= {p.parent.parent.parent for p in root.rglob("summary.json")
+                if p.parent.parent.name == "conditions"}
     runs = [_make_run(f.resolve()) for f in folders if "checkpoints" not in f.parts]
     return sorted(runs, key=lambda r: (r.scenario, r.method, r.seed))
 
@@ -158,9 +167,27 @@ def _run_row(run: Run, root: Path) -> dict[str, Any]:
     row.update({k: s.get(k) for k in SUMMARY_METRICS})
     row.update({f"version_{k}": versions.get(k) for k in ("netmarl", "torch", "numpy",
                                                            "python", "sumo")})
-    row["path"] = run.path.relative_to(root).as_posix() if run.path.is_relative_to(root) \
-        else str(run.path)
+    row["path"] = _relative(run.path, root)
     return row
+
+
+def _relative(path: Path, root: Path) -> str:
+    return path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)
+
+
+def _condition_rows(run: Run, root: Path) -> Rows:
+    """One row per evaluation of ``run`` under changed conditions."""
+    rows = []
+    for name, s in run.conditions.items():
+        row: dict[str, Any] = {
+            "scenario": run.scenario, "method": run.method, "algo": run.algo, "seed": run.seed,
+            "condition": name, "overrides": json.dumps(s.get("env_overrides", {}),
+                                                       sort_keys=True),
+            "trained_steps": s.get("trained_steps"), "episodes": s.get("episodes")}
+        row.update({k: s.get(k) for k in SUMMARY_METRICS})
+        row["path"] = _relative(run.path / "conditions" / name, root)
+        rows.append(row)
+    return rows
 
 
 def _curve_rows(run: Run) -> Rows:
@@ -253,7 +280,8 @@ def collect_tables(root: str | Path) -> dict[str, Rows]:
     for run in runs:
         curves += _curve_rows(run)
     return {"runs": [_run_row(r, root) for r in runs], "curves": curves,
-            "atsc_traffic": _traffic_rows(runs), "cacc_episode": _cacc_rows(runs)}
+            "atsc_traffic": _traffic_rows(runs), "cacc_episode": _cacc_rows(runs),
+            "conditions": [row for r in runs for row in _condition_rows(r, root)]}
 
 
 # ------------------------------------------------------------------------------ CSV export
@@ -283,7 +311,7 @@ def export_tables(tables: dict[str, Rows], folder: str | Path) -> list[Path]:
     return written
 
 
-_TEXT_COLUMNS = {"scenario", "method", "algo", "path"}
+_TEXT_COLUMNS = {"scenario", "method", "algo", "path", "condition", "overrides"}
 
 
 def _parse(key: str, value: str) -> Any:

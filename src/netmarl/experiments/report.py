@@ -241,6 +241,44 @@ def _table2(cells: dict[tuple[str, str], Rows]) -> list[str]:
     return lines
 
 
+def _conditions(cells: dict[tuple[str, str], Rows], conditions: Rows) -> list[str]:
+    """Per scenario, every method's score as evaluated by default beside its scores under each
+    changed condition (``netmarl evaluate ... --set env.KEY=VALUE``), IQM over seeds with the
+    collided episodes where any collided."""
+    if not conditions:
+        return ["", "No evaluations under changed conditions under this root (`netmarl "
+                    "evaluate RUN --set env.KEY=VALUE`)."]
+    lines: list[str] = []
+    by_cell: dict[tuple[str, str, str], Rows] = defaultdict(list)
+    for r in conditions:
+        by_cell[r["scenario"], r["method"], r["condition"]].append(r)
+    for scenario in sorted({r["scenario"] for r in conditions}, key=_scenario_key):
+        names = sorted({c for s, _, c in by_cell if s == scenario})
+        methods = sorted({m for s, m, _ in by_cell if s == scenario}, key=_method_key)
+        rows = []
+        for m in methods:
+            default = Cell(cells.get((scenario, m), []), "mean_reward")
+            seeds = {r["seed"] for c in names for r in by_cell.get((scenario, m, c), [])}
+            rows.append([display_name(m), str(len(seeds)), _score_text(default)] + [
+                _score_text(Cell(by_cell.get((scenario, m, c), []), "mean_reward"))
+                for c in names])
+        lines += ["", f"#### {_title(scenario)}", ""] + _table(
+            ["method", "seeds", "default"] + [f"`{c}`" for c in names], rows)
+        lines += [""] + [f"- `{c}`: " + "; ".join(sorted(
+            {r["overrides"] for m in methods for r in by_cell.get((scenario, m, c), [])}))
+            for c in names]
+    return lines
+
+
+def _score_text(cell: Cell) -> str:
+    """IQM over seeds, and the collided episodes where any collided."""
+    if cell.agg is None:
+        return DASH
+    hits = f" ({cell.collisions[0]} / {cell.collisions[1]} collided)" \
+        if cell.collisions and cell.collisions[0] else ""
+    return _num(cell.agg.iqm) + hits
+
+
 def _variants(cells: dict[tuple[str, str], Rows]) -> list[str]:
     """Sweep grid variants (e.g. the alpha study), one row per (scenario, method)."""
     rows = []
@@ -403,6 +441,11 @@ def build_report(root: str | Path, out: str | Path, figures: str | Path | None =
     lines += _table1_overview(cells) + _table1_details(cells)
     lines += ["", "## Table 2: ATSC temporal averages"] + (
         _table2(cells) or ["", "No ATSC scenario in this root."])
+    lines += ["", "## Under changed conditions", "",
+              "Each method's mean reward per step (IQM over seeds) as evaluated by default "
+              "and under each condition: the env overrides of "
+              "`netmarl evaluate ... --set env.KEY=VALUE`, listed below each table."]
+    lines += _conditions(cells, tables.get("conditions", []))
     lines += ["", "## Sweep variants (imagination weight α and other grid values)"]
     lines += _variants(cells)
     lines += ["", "## Figures"] + _figures(fig_dir, out)
