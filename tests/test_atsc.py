@@ -700,3 +700,15 @@ def test_a_failed_traci_connect_kills_its_sumo_server(tmp_path, monkeypatch):
     with pytest.raises(TypeError, match="positional arguments"):
         sim._start_traci(server, str(tmp_path / "err.log"))
     assert len(started) == 1 and started[0].poll() is not None
+
+
+def test_an_evaluation_keeps_the_trained_spaces_and_graph(cache):
+    from netmarl.evaluate import check_same_spaces
+    from netmarl.runconfig import resolve_config
+
+    cfg = resolve_config("atsc_grid", "ia2c", {"env.n_rows": 2, "env.n_cols": 2,
+                                              "env.episode_seconds": 50, "env.cache_dir": cache})
+    assert check_same_spaces(cfg, {"peak_flow1": 2000})["peak_flow1"] == 2000  # demand: kept
+    with pytest.raises(ValueError, match="env.state=wave_wait changes the run's observation "
+                       "sizes: a trained policy"):
+        check_same_spaces(cfg, {"state": "wave_wait"})

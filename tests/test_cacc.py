@@ -27,6 +27,17 @@ def test_catchup_initial_headway():
     assert env.metrics()["headway"][0, 1:] == pytest.approx(20.0)
 
 
+def test_initial_low_and_span_move_the_start_with_the_same_draw():
+    u = 33.0833 / 20 - 1.5  # seed 12's draw, read off the default first gap
+    env = make("cacc_catchup", mode="test", initial_low=2.5, initial_span=2.0)
+    env.reset(seed=12)
+    assert env.metrics()["headway"][0, 0] == pytest.approx(20 * (2.5 + 2 * u), abs=1e-3)
+    assert env.metrics()["headway"][0, 1:] == pytest.approx(20.0)
+    env = make("cacc_slowdown", mode="test", initial_low=1.0, initial_span=0.0)
+    env.reset(seed=12)
+    assert env.metrics()["speed"][0] == pytest.approx(15.0)  # starts at v*: no slow-down
+
+
 @pytest.mark.parametrize("mode", ["test", "train"])
 @pytest.mark.parametrize("action, steps, mean", [
     (3, 600, -29.646), (0, 600, -171.172), (2, 600, -171.172)])

@@ -105,9 +105,9 @@ def test_there_are_committed_sweep_files():
      "grid: {protocol.imag_weight: [1, 10]}\n", "both a fixed override and a grid key"),
     ("scenarios: [cacc_catchup]\nalgos: [imagcomm]\nbogus: 1\n", "unknown key 'bogus'"),
     ("scenarios: [cacc_catchup]\nalgos: [imagcomm]\noverrides: {a2c.lrr: 1}\n",
-     "unknown key 'a2c.lrr'"),
+     "--set a2c.lrr: unknown key; did you mean a2c.lr?"),
     ("scenarios: [cacc_catchup]\nalgos: [ia2c]\ngrid: {protocol.imag_weight: [1, 10]}\n",
-     "unknown key 'imag_weight'"),
+     "protocol (ia2c) takes no options"),
     ("scenarios: [cacc_catchup\nalgos: [ia2c]\n", "malformed YAML"),
     ("scenarios: [cacc_catchup]\nalgos: [nope]\n", "unknown algorithm 'nope'"),
     ("scenarios: [cacc_catchup]\nalgos: [ia2c]\ngrid_algos: [ia2c]\n", "without a grid"),
@@ -387,6 +387,41 @@ def test_report_sets_the_cacc_read_outs_beside_the_arg_max(tmp_path):
             "(collided) |") in catchup
     # two seeds: IQM = mean; sampled -55 with 2 of 100 episodes collided, mixed -45 with none
     assert "| -55.00 [-60.00, -50.00] (2 / 100) | -45.00 [-50.00, -40.00] (0 / 100) |" in catchup
+
+
+def write_condition(run: Path, name: str, overrides: dict, mean: float, hits: int = 0) -> None:
+    """An evaluation under changed conditions as `netmarl evaluate --set` leaves it."""
+    folder = run / "conditions" / name
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps({
+        "scenario": run.parent.parent.name, "algo": run.parent.name, "seed": 0,
+        "trained_steps": 0, "episodes": 50, "mean_reward": mean, "collisions": hits,
+        "condition": name, "env_overrides": overrides}))
+
+
+def test_report_sets_each_condition_beside_the_default_evaluation(tmp_path):
+    harder = {"initial_low": 2.5}
+    for seed, (default, changed, hits) in enumerate([(-50.0, -100.0, 1), (-70.0, -140.0, 0)]):
+        run = write_run(tmp_path, "cacc_catchup", "imagcomm", seed, {"mean_reward": default})
+        write_condition(run, "initial_low=2.5", harder, changed, hits)
+    ovm_3 = write_run(tmp_path, "cacc_catchup", "ovm_3", 0, {"mean_reward": -80.0})
+    write_condition(ovm_3, "initial_low=2.5", harder, -200.0)
+    # a controller evaluated only under the condition is found too
+    write_condition(tmp_path / "cacc_catchup" / "ovm_1" / "seed0", "initial_low=2.5", harder,
+                    -900.0)
+    data = tmp_path / "data"
+    out = tmp_path / "report.md"
+    assert main(["report", str(tmp_path), "--out", str(out), "--export-csv", str(data)]) == 0
+    table = section(out.read_text(), "## Under changed conditions")
+    assert "| method | seeds | default | `initial_low=2.5` |" in table
+    assert "| ImagComm | 2 | -60.00 | -120.00 (1 / 100 collided) |" in table
+    assert "| ovm_3 | 1 | -80.00 | -200.00 |" in table
+    assert "| ovm_1 | 1 | — | -900.00 |" in table
+    assert '- `initial_low=2.5`: {"initial_low": 2.5}' in table
+    assert len(read_csv(data / "conditions.csv")) == 4
+    again = tmp_path / "again.md"  # the exported tables give the same section
+    assert main(["report", str(data), "--out", str(again)]) == 0
+    assert section(again.read_text(), "## Under changed conditions") == table
 
 
 def test_plot_and_export_on_a_synthetic_root(synthetic_root, tmp_path, capsys):

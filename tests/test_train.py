@@ -1,5 +1,6 @@
 """Training and evaluation end to end: every algorithm, run folders, resume, CLI."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -93,11 +94,17 @@ def test_cli_builds_the_same_config_as_python(tmp_path):
     (["train", "--scenario", "nope", "--algo", "ia2c"], "unknown scenario 'nope'"),
     (["train", "--scenario", "cacc_catchup", "--algo", "x"], "unknown algorithm 'x'"),
     (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "a2c.lrr=1"],
-     "unknown key 'a2c.lrr'"),
+     "--set a2c.lrr: unknown key; did you mean a2c.lr? valid: a2c.batch_size, a2c.gamma"),
     (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "a2c.gamma=2"],
      "a2c.gamma=2"),
     (["train", "--scenario", "cacc_catchup", "--algo", "imagcomm", "--set",
-      "protocol.imag_wieght=1"], "unknown key 'imag_wieght'"),
+      "protocol.imag_wieght=1"], "did you mean protocol.imag_weight?"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "protocol.x=1"],
+     "protocol (ia2c) takes no options"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "lr=1"],
+     "--set lr: unknown key; did you mean a2c.lr?"),
+    (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "scenario=x"],
+     "scenario is chosen with --scenario"),
     (["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--set", "noequals"],
      "expected KEY=VALUE"),
     (["evaluate", "/nonexistent/run"], "not a run folder"),
@@ -110,7 +117,8 @@ def test_bad_input_is_one_line_on_stderr(argv, message, capsys):
 
 
 def test_unknown_env_key_is_rejected_before_any_folder_is_made(tmp_path):
-    with pytest.raises(ConfigError, match="unknown key 'n_vehicle'"):
+    with pytest.raises(ConfigError, match="env.n_vehicle: unknown key; did you mean "
+                       "env.n_vehicles"):
         resolve_config("cacc_catchup", "ia2c", {"env.n_vehicle": 3})
     with pytest.raises(ConfigError, match="n_vehicles=1"):
         resolve_config("cacc_catchup", "ia2c", {"env.n_vehicles": 1})
@@ -311,3 +319,97 @@ def test_resume_keeps_the_tf1_rmsprop_accumulator(tmp_path):
         assert torch.equal(a["policy"][k], b["policy"][k]), k
     squares = [s["square_avg"] for s in b["optimizer"]["state"].values()]
     assert squares and all(not torch.equal(s, torch.ones_like(s)) for s in squares)
+
+
+# ------------------------------------------------------------------ one --set vocabulary
+SHORT = ["--set", "env.episode_seconds=6", "--set", "env.done_granularity=30", "--set",
+         "a2c.batch_size=30"]
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory):
+    """A tiny trained IA2C run at ROOT/cacc_catchup/ia2c/seed0, evaluated by default."""
+    root = tmp_path_factory.mktemp("runs")
+    run = root / "cacc_catchup" / "ia2c" / "seed0"
+    assert main(["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--steps", "60",
+                 *SHORT, "--run-dir", str(run), "--no-progress"]) == 0
+    assert main(["evaluate", str(run), "--episodes", "3"]) == 0
+    return run
+
+
+def test_train_sweep_and_evaluate_take_the_same_dotted_keys(trained_run, capsys):
+    root = trained_run.parents[2]
+    # the sweep reads the same overrides into the same config: the run is found trained
+    assert main(["sweep", "--root", str(root), "--scenarios", "cacc_catchup", "--algos", "ia2c",
+                 "--steps", "60", *SHORT, "--eval-episodes", "3", "--dry-run"]) == 0
+    assert "cacc_catchup/ia2c/seed0" in capsys.readouterr().out
+    for argv in (["evaluate", str(trained_run)],
+                 ["evaluate", "--controller", "ovm_3", "--scenario", "cacc_catchup",
+                  "--root", str(root)]):
+        assert main([*argv, "--episodes", "2", "--set", "env.episode_seconds=12"]) == 0
+    for parent in (trained_run, root / "cacc_catchup" / "ovm_3" / "seed0"):
+        summary = json.loads((parent / "conditions" / "episode_seconds=12" / "summary.json")
+                             .read_text())
+        assert summary["env_overrides"] == {"episode_seconds": 12}
+        assert summary["condition"] == "episode_seconds=12"
+
+
+@pytest.mark.parametrize("argv", [
+    ["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--steps", "60"],
+    ["sweep", "--scenarios", "cacc_catchup", "--algos", "ia2c", "--dry-run"],
+    ["evaluate", "RUN"],
+    ["evaluate", "--controller", "ovm_3", "--scenario", "cacc_catchup"],
+])
+def test_every_command_refuses_the_bare_env_key_with_the_dotted_hint(argv, trained_run, capsys,
+                                                                   tmp_path):
+    argv = [str(trained_run) if a == "RUN" else a for a in argv]
+    flags = ["--run-dir", str(tmp_path / "r")] if argv[0] == "train" else \
+        ["--root", str(tmp_path)]
+    assert main([*argv, *flags, "--set", "episode_seconds=12"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--set episode_seconds: unknown key; did you mean env.episode_seconds?" in err
+    assert "\n" not in err
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+def test_evaluate_refuses_training_settings_and_a_bad_name(trained_run, capsys):
+    assert main(["evaluate", str(trained_run), "--set", "a2c.lr=0.1"]) == 2
+    assert "evaluate takes env.KEY only (a2c.lr is a training setting" in \
+        capsys.readouterr().err
+    assert main(["evaluate", str(trained_run), "--set", "env.initial_low=2",
+                 "--name", "../x"]) == 2
+    assert "--name '../x': use letters, digits" in capsys.readouterr().err
+    assert main(["evaluate", str(trained_run), "--name", "x"]) == 2
+    assert "give them with --set env.KEY=VALUE" in capsys.readouterr().err
+
+
+def test_an_override_that_changes_the_spaces_is_refused(trained_run, capsys):
+    assert main(["evaluate", str(trained_run), "--episodes", "2",
+                 "--set", "env.n_vehicles=4"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "env.n_vehicles=4 changes the run's agents (8 -> 4), observation sizes" in err
+    assert "\n" not in err
+    assert not (trained_run / "conditions" / "n_vehicles=4").exists()
+
+
+def test_an_evaluation_under_changed_conditions_differs_and_is_filed_apart(trained_run):
+    seeds = [2000, 2010, 2020]
+    default_text = (trained_run / "eval" / "summary.json").read_text()
+    default = json.loads(default_text)
+    # the first gap 60-80 m instead of 30-50 m: the same policy, a harder start
+    changed = evaluate(trained_run, seeds, env_overrides={"initial_low": 3.0})
+    folder = trained_run / "conditions" / "initial_low=3"
+    assert json.loads((folder / "summary.json").read_text()) == changed
+    assert changed["env_overrides"] == {"initial_low": 3.0}
+    assert changed["eval_seeds"] == default["eval_seeds"] == seeds
+    assert changed["mean_reward"] < default["mean_reward"]
+    assert (folder / "episodes.csv").is_file() and (folder / "traffic.csv").is_file()
+    with open(folder / "traffic.csv", newline="") as fh:
+        first_gaps = [float(row["headway_1_m"]) for row in csv.DictReader(fh)
+                      if row["step"] == "0"]
+    assert len(first_gaps) == 3 and all(60 <= h < 80 for h in first_gaps)
+    assert (trained_run / "eval" / "summary.json").read_text() == default_text  # untouched
+    # the same name again is replaced; other overrides under it are refused
+    evaluate(trained_run, seeds, env_overrides={"initial_low": 3.0})
+    with pytest.raises(ValueError, match="holds an evaluation under other overrides"):
+        evaluate(trained_run, seeds, env_overrides={"initial_low": 2.0}, name="initial_low=3")
