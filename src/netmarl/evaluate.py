@@ -15,6 +15,10 @@ actions and ATSC with sampled actions (the reference's on-policy test policy), a
 * CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step; ATSC
   ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip); columns in
   docs/environments.md, "CACC: recorded metrics" and "ATSC: recorded metrics".
+
+``evaluate(run_dir, env_overrides=...)`` plays the same policy under changed environment
+settings that keep its agents, spaces and graph, and writes the same files to
+``<run_dir>/conditions/<name>/`` (docs/algorithms.md, "Under changed conditions").
 """
 
 from __future__ import annotations

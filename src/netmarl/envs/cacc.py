@@ -11,7 +11,8 @@ Faithful to the reference ``envs/cacc_env.py`` (docs/environments.md, "CACC"):
   next multiple of ``done_granularity`` (60) steps, where the episode ends;
 * an episode with seed ``s`` draws one ``numpy.random.RandomState(s).rand()`` value ``U``
   ("CACC: initial conditions"): catch-up starts the first gap at ``h* (1.5 + U)``, slow-down
-  starts every speed at ``v* (1.5 + U)`` with the leader slowing linearly to ``v*`` over 30 s.
+  starts every speed at ``v* (1.5 + U)`` with the leader slowing linearly to ``v*`` over 30 s
+  (``1.5 + U`` is ``initial_low + initial_span U`` at the defaults).
 
 Reference quirks kept by default (docs/environments.md, "CACC: reference quirks"): slow-down
 may start above ``v_max`` so that the first step clips the speed and reports a large fake
