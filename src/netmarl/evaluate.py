@@ -174,7 +174,8 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
 
     run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
     platoon = scenario_entry(cfg.scenario).records == "platoon"
-    settings, eval_dir, condition = cfg.env, run.eval_dir, {}
+    settings, eval_dir = cfg.env, run.eval_dir
+    condition: dict[str, Any] = {}
     if env_overrides or name is not None:
         settings, eval_dir, condition = _run_condition(run.path, cfg, env_overrides or {}, name)
 
