@@ -204,8 +204,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, help="run seed (default 0)")
     tr.add_argument("--envs", type=int, help="env copies B stepped together (default 1)")
     tr.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config key, dotted: a2c.lr=0.001, protocol.imag_weight=10, "
-                    "env.n_vehicles=16 (repeatable)")
+                    help="override a config key: top-level keys bare (seed=1), the others "
+                    "dotted: a2c.lr=0.001, protocol.imag_weight=10, env.n_vehicles=16; the same "
+                    "keys as sweep and (env. alone) evaluate (repeatable)")
     tr.add_argument("--run-dir", help="run folder (default ROOT/<scenario>/<algo>/seed<k>)")
     tr.add_argument("--root", default="runs", help="runs root for the default folder")
     tr.add_argument("--fresh", action="store_true", help="wipe the run folder and start over")

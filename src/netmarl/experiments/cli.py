@@ -132,7 +132,8 @@ def _add_sweep(sub: Any) -> None:
     sw.add_argument("--seeds", help="comma list or START:STOP[:STEP] (default 0)")
     sw.add_argument("--steps", type=int, help="total control steps per run (preset: 1M)")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="fixed dotted override for every run (repeatable)")
+                    help="fixed override for every run, the keys of `netmarl train --set` "
+                    "(a2c.lr=0.001, env.n_vehicles=16; repeatable)")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2",
                     help="grid key and values, e.g. protocol.imag_weight=0.01,0.1,1,10,100")
     sw.add_argument("--grid-algos", help="comma list of algorithms the grid applies to")
