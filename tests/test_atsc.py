@@ -764,3 +764,15 @@ def test_traci_needs_the_open_port_accepted_and_listens_only_until_connected(tmp
         assert listening_addresses(connection._process.pid) == []
     finally:
         connection.close()
+
+
+def test_an_evaluation_keeps_the_trained_spaces_and_graph(cache):
+    from netmarl.evaluate import check_same_spaces
+    from netmarl.runconfig import resolve_config
+
+    cfg = resolve_config("atsc_grid", "ia2c", {"env.n_rows": 2, "env.n_cols": 2,
+                                              "env.episode_seconds": 50, "env.cache_dir": cache})
+    assert check_same_spaces(cfg, {"peak_flow1": 2000})["peak_flow1"] == 2000  # demand: kept
+    with pytest.raises(ValueError, match="env.state=wave_wait changes the run's observation "
+                       "sizes: a trained policy"):
+        check_same_spaces(cfg, {"state": "wave_wait"})

@@ -10,7 +10,8 @@
   methods.
 
 Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` (on a network of the user's own,
-``<controller>__net=<network>``) so that ``netmarl report`` shows them in the same tables.
+``<controller>__net=<network>``; ``conditions/<name>/`` beside ``eval/`` under changed
+conditions) so that ``netmarl report`` shows them in the same tables.
 """
 
 from __future__ import annotations
@@ -25,10 +26,17 @@ import numpy as np
 
 from netmarl.envs import env_config, scenario_entry, scenario_family
 from netmarl.envs.base import BatchedEnv
-from netmarl.evaluate import DEFAULT_SEEDS, network_files, play, write_evaluation
+from netmarl.evaluate import (
+    DEFAULT_SEEDS,
+    condition_dir,
+    condition_name,
+    network_files,
+    play,
+    write_evaluation,
+)
 
 __all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "make_controller",
-           "evaluate_controller", "controller_run_dir"]
+           "evaluate_controller", "controller_run_dir", "NETWORK_KEYS"]
 
 CONTROLLERS = {"greedy": "atsc", "max_pressure": "atsc", "fixed_time": "atsc", "ovm_0": "cacc",
                "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc"}
@@ -90,25 +98,43 @@ def controller_run_dir(root: str | Path, scenario: str, controller: str,
     return Path(root) / scenario / method / "seed0"
 
 
+#: the settings that choose the network itself: a controller's base, never a condition
+NETWORK_KEYS = ("net_file", "route_files")
 #: characters a network name may not bring into a folder name
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.=+-]")
 
 
 def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs",
                         seeds: Sequence[int] = DEFAULT_SEEDS, num_envs: int | None = None,
-                        env_overrides: dict[str, Any] | None = None, record: bool = True
+                        env_overrides: dict[str, Any] | None = None, record: bool = True,
+                        conditions: dict[str, Any] | None = None, name: str | None = None
                         ) -> dict[str, Any]:
-    """Evaluate a baseline on ``seeds``; writes the ``eval/`` of :func:`controller_run_dir`."""
-    overrides = dict(env_overrides or {})
+    """Evaluate a baseline on ``seeds``; writes the ``eval/`` of :func:`controller_run_dir`.
+
+    ``env_overrides`` are the scenario's settings (a trained run's, to compare with it, or a
+    network of the user's own); ``conditions`` changes them as ``netmarl.evaluate.evaluate``
+    does for a run, filed beside in ``seed0/conditions/<name>/`` (default name: the
+    overrides', so that a run and a controller evaluated under the same overrides share it).
+    """
+    conditions = dict(conditions or {})
+    overrides = {**(env_overrides or {}), **conditions}
     env_config(scenario, **overrides)  # validate before anything starts
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
+    folder = controller_run_dir(root, scenario, controller, env_overrides)
+    meta: dict[str, Any] = {"scenario": scenario, "algo": controller, "seed": 0,
+                            "trained_steps": 0, **network_files(scenario, overrides)}
+    eval_dir = folder / "eval"
+    if conditions or name is not None:
+        if not conditions:
+            raise ValueError("--name names an evaluation under changed conditions; give them "
+                             "with --set env.KEY=VALUE")
+        name = condition_name(conditions) if name is None else name
+        eval_dir = condition_dir(folder, name, conditions)
+        meta.update(condition=name, env_overrides=conditions)
     t0 = time.perf_counter()
     results, traffic, trips = play(lambda env: make_controller(controller, env), scenario,
                                    overrides, seeds, num_envs, record)
-    eval_dir = controller_run_dir(root, scenario, controller, overrides) / "eval"
-    meta = {"scenario": scenario, "algo": controller, "seed": 0, "trained_steps": 0,
-            **network_files(scenario, overrides)}
     return write_evaluation(eval_dir, meta, overrides, results, traffic, trips,
                             scenario_entry(scenario).records == "platoon" and record,
                             time.perf_counter() - t0)
