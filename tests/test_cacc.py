@@ -244,3 +244,39 @@ def test_bad_mixed_actions_are_refused(backend):
         env.step(as_input(np.tile([1.5, -0.5, 0.0, 0.0], (1, 8, 1))))
     with pytest.raises(ValueError, match=r"mixed action must be floats of shape \(num_envs=1"):
         env.step(as_input(np.full((1, 8, 3), 1 / 3)))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_gains_actions_step_as_their_gains_and_bad_ones_are_refused(backend):
+    """A gains action ``[B, N, 2]`` of a level's (alpha, beta) is that level; both backends take
+    larger gains alike and refuse gains outside [0, 1 / (2 dt)] in one line."""
+    import torch
+
+    from netmarl.envs.cacc import ACTION_GAINS
+
+    def as_input(x):
+        return torch.from_numpy(x) if backend == "torch" else x
+
+    env = make("cacc_slowdown", num_envs=2, backend=backend, dtype="float64")
+    reference = make("cacc_slowdown", num_envs=2)
+    env.reset(seed=4)
+    reference.reset(seed=4)
+    levels = np.array([[1, 3, 2, 0, 3, 3, 1, 2], [3] * 8])
+    for _ in range(30):
+        got = env.step(as_input(ACTION_GAINS[levels].copy()))
+        want = reference.step(levels)
+        np.testing.assert_allclose(np.asarray(got[1]), want[1], rtol=1e-12)
+    gains = np.full((2, 8, 2), 2.0)
+    gains[1, :, 1] = 4.5
+    for _ in range(30):
+        got, want = env.step(as_input(gains)), reference.step(gains)
+        np.testing.assert_allclose(np.asarray(got[0]), want[0], rtol=1e-6)
+    for value, match in ((5.01, r"gain beta = 5.01 of agent .* \(copy 1\) is outside \[0, 5\]"),
+                         (-1.0, "gain beta = -1"), (np.inf, "gain beta = inf")):
+        bad = gains.copy()
+        bad[1, 3, 1] = value
+        with pytest.raises(ValueError, match=match) as err:
+            env.step(as_input(bad))
+        assert "\n" not in str(err.value)
+    with pytest.raises(ValueError, match="or a gains action of shape"):
+        env.step(as_input(np.zeros((2, 8, 3))))

@@ -4,7 +4,7 @@ Faithful to the reference ``envs/cacc_env.py`` (docs/environments.md, "CACC"):
 
 * vehicles ``i = 0..N-1`` follow an uncontrolled leader with speed profile ``v0[t]``;
 * each agent picks one of four (alpha, beta) gain pairs of an optimal-velocity-model controller
-  ("CACC: dynamics"); speeds are clipped to ``[0, v_max]``; headways follow a trapezoidal update;
+  ("CACC: dynamics"), or the env is given the gains themselves (:func:`action_gains`); speeds are clipped to ``[0, v_max]``; headways follow a trapezoidal update;
 * reward ``-(h-h*)^2 - a (v-v*)^2 - b u^2`` plus, in training mode only, the potential-collision
   cost ``-5 min(h-10, 0)^2`` ("CACC: reward");
 * a headway below ``h_min`` freezes the platoon; every agent then gets ``-G`` per step until the
@@ -34,7 +34,7 @@ from netmarl.envs.base import BatchedEnv, EnvSpec, check_actions, ensure_steppab
 from netmarl.graph import AgentGraph
 
 __all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed",
-           "action_gains"]
+           "action_gains", "gain_limit"]
 
 #: (alpha, beta) of the OVM controller for actions 0..3 (docs/environments.md, "CACC: dynamics").
 ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
@@ -45,27 +45,55 @@ N_FEATURES = 5
 MIXED_TOLERANCE = 1e-4
 
 
+def gain_limit(control_interval: float) -> float:
+    """The largest gain ``alpha`` or ``beta`` that a gains action ``[B, N, 2]`` may hold.
+
+    ``1 / (2 dt)`` (5 at the default 0.1 s): with both gains below it ``dt (alpha + beta) <= 1``,
+    so one step's new speed ``(1 - dt (alpha + beta)) v + dt alpha V(h) + dt beta v_pred`` lies
+    between the old speed and the gain-weighted target and never overshoots it; larger gains
+    make the explicit update overshoot and oscillate.
+    """
+    return 0.5 / control_interval
+
+
 def action_gains(actions: Any, spec: EnvSpec, num_envs: int) -> np.ndarray:
     """The (alpha, beta) gains ``[B, N, 2]`` that a joint action applies.
 
-    ``actions`` is either ``[B, N]`` integers in ``0..3`` (one level of :data:`ACTION_GAINS`
-    each) or a *mixed action* ``[B, N, 4]``: per follower a probability over the four levels,
-    which applies their expected gains ``p @ ACTION_GAINS``. The OVM acceleration is linear in
-    the gains, so before the acceleration limits a mixed action gives exactly the expected
-    acceleration of sampling from ``p`` (docs/algorithms.md, "Evaluation": the mixed read-out).
+    ``actions`` is one of
+
+    * ``[B, N]`` integers in ``0..3``: one level of :data:`ACTION_GAINS` each;
+    * a *mixed action* ``[B, N, 4]``: per follower a probability over the four levels, which
+      applies their expected gains ``p @ ACTION_GAINS``. The OVM acceleration is linear in the
+      gains, so before the acceleration limits a mixed action gives exactly the expected
+      acceleration of sampling from ``p`` (docs/algorithms.md, "Evaluation": the mixed
+      read-out);
+    * a *gains action* ``[B, N, 2]``: the (alpha, beta) of every follower itself, finite and
+      within ``[0, gain_limit(dt)]`` (:func:`gain_limit`), e.g. a linear controller's constant
+      gains (:mod:`netmarl.linear`).
     """
     arr = np.asarray(actions)
-    if arr.ndim == 3:
-        levels = len(ACTION_GAINS)
-        if arr.shape != (num_envs, spec.n_agents, levels) or arr.dtype.kind != "f":
-            raise ValueError(f"a mixed action must be floats of shape (num_envs={num_envs}, "
-                             f"n_agents={spec.n_agents}, {levels}), got {arr.dtype} {arr.shape}")
-        if not (np.all(np.isfinite(arr)) and arr.min() >= -MIXED_TOLERANCE
-                and np.abs(arr.sum(axis=-1) - 1.0).max() <= MIXED_TOLERANCE):
-            raise ValueError("a mixed action must hold one probability distribution over the "
-                             f"{levels} levels per follower (non-negative, summing to 1)")
-        return arr.astype(np.float64) @ ACTION_GAINS
-    return ACTION_GAINS[check_actions(arr, spec, num_envs)]
+    if arr.ndim != 3:
+        return ACTION_GAINS[check_actions(arr, spec, num_envs)]
+    levels = len(ACTION_GAINS)
+    if arr.shape == (num_envs, spec.n_agents, 2) and arr.dtype.kind == "f":
+        limit = gain_limit(spec.control_interval)
+        bad = ~np.isfinite(arr) | (arr < 0.0) | (arr > limit)
+        if bad.any():
+            b, i, k = np.argwhere(bad)[0]
+            raise ValueError(f"gain {('alpha', 'beta')[k]} = {arr[b, i, k]:g} of agent "
+                             f"{spec.agent_ids[i]!r} (copy {b}) is outside [0, {limit:g}], the "
+                             f"gains of a {spec.control_interval:g} s control step (1 / (2 dt))")
+        return arr.astype(np.float64)
+    if arr.shape != (num_envs, spec.n_agents, levels) or arr.dtype.kind != "f":
+        raise ValueError(f"a mixed action must be floats of shape (num_envs={num_envs}, "
+                         f"n_agents={spec.n_agents}, {levels}), or a gains action of shape "
+                         f"(num_envs={num_envs}, n_agents={spec.n_agents}, 2); got {arr.dtype} "
+                         f"{arr.shape}")
+    if not (np.all(np.isfinite(arr)) and arr.min() >= -MIXED_TOLERANCE
+            and np.abs(arr.sum(axis=-1) - 1.0).max() <= MIXED_TOLERANCE):
+        raise ValueError("a mixed action must hold one probability distribution over the "
+                         f"{levels} levels per follower (non-negative, summing to 1)")
+    return arr.astype(np.float64) @ ACTION_GAINS
 
 
 class CACCConfig(StrictModel):
@@ -238,8 +266,8 @@ class CACCEnv(BatchedEnv):
         """Advance every platoon by one control interval.
 
         Args:
-            actions: ``[B, N]`` integers in ``0..3``, or a mixed action ``[B, N, 4]``
-                (:func:`action_gains`).
+            actions: ``[B, N]`` integers in ``0..3``, a mixed action ``[B, N, 4]`` or a
+                gains action ``[B, N, 2]`` (:func:`action_gains`).
 
         Returns:
             ``obs [B, N, 5]``, ``reward [B, N]``, ``done [B]``, ``info`` (see ``envs.base``).

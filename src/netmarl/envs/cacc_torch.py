@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from netmarl.envs.base import BatchedEnv, EnvStateError, resolve_seeds
-from netmarl.envs.cacc import ACTION_GAINS, CACCConfig, CACCEnv, action_gains
+from netmarl.envs.cacc import ACTION_GAINS, CACCConfig, CACCEnv, action_gains, gain_limit
 
 __all__ = ["TorchCACCEnv"]
 
@@ -109,8 +109,9 @@ class TorchCACCEnv(BatchedEnv):
 
     def step(self, actions: Any) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
                                           dict[str, Any]]:
-        """Advance every platoon one control interval; ``actions [B, N]`` in ``0..3``, or a
-        mixed action ``[B, N, 4]`` (:func:`netmarl.envs.cacc.action_gains`).
+        """Advance every platoon one control interval; ``actions [B, N]`` in ``0..3``, a mixed
+        action ``[B, N, 4]`` or a gains action ``[B, N, 2]``
+        (:func:`netmarl.envs.cacc.action_gains`).
 
         Returns ``obs [B, N, 5]``, ``reward [B, N]`` (float32), ``done [B]`` and ``info`` as
         :meth:`CACCEnv.step`, all tensors on the device except ``episode_seed`` (numpy).
@@ -152,11 +153,19 @@ class TorchCACCEnv(BatchedEnv):
         return obs, reward.to(torch.float32), done, info
 
     def _action_gains(self, a: torch.Tensor) -> torch.Tensor:
-        """(alpha, beta) ``[B, N, 2]`` of integer actions ``[B, N]`` or a mixed ``[B, N, 4]``.
+        """(alpha, beta) ``[B, N, 2]`` of integer actions ``[B, N]``, a gains action
+        ``[B, N, 2]`` or a mixed ``[B, N, 4]`` (:func:`~netmarl.envs.cacc.action_gains`).
 
-        A mixed action (evaluation only, not the training path) is checked and mapped by the
-        numpy env's :func:`~netmarl.envs.cacc.action_gains`, on the host.
+        Gains are checked on the device (one host sync); a mixed action (evaluation only, not
+        the training path) is checked and mapped by the numpy env's function, on the host, which
+        also words the error of a gains action out of bounds.
         """
+        if a.ndim == 3 and a.shape == (self.num_envs, self.config.n_vehicles, 2) \
+                and a.is_floating_point():
+            limit = gain_limit(self.config.control_interval)
+            if bool((~torch.isfinite(a) | (a < 0.0) | (a > limit)).any()):
+                action_gains(a.cpu().numpy(), self.spec, self.num_envs)  # raises, one line
+            return a.to(self.dtype)
         if a.ndim == 3:
             gains = action_gains(a.cpu().numpy(), self.spec, self.num_envs)
             return torch.as_tensor(gains, dtype=self.dtype, device=self.device)
