@@ -7,10 +7,12 @@
   controller (docs/environments.md, "CACC: dynamics"). A constant level can score better than a
   learned policy that sometimes collides (a collision costs -1000 per vehicle per step for the
   rest of its 60-step block), which is why the reproduction reports them beside the learned
-  methods.
+  methods; and ``linear``, constant OVM gains chosen by a grid search on validation episodes
+  (:mod:`netmarl.linear`, ``netmarl tune-linear``), inside the hull of the four levels or not.
 
-Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` so that ``netmarl report`` shows
-them in the same tables.
+Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` (``linear``: ``linear_hull`` or
+``linear_free`` for the controller's folder) so that ``netmarl report`` shows them in the same
+tables.
 """
 
 from __future__ import annotations
@@ -25,12 +27,13 @@ import numpy as np
 from netmarl.envs import env_config, scenario_entry, scenario_family
 from netmarl.envs.base import BatchedEnv
 from netmarl.evaluate import DEFAULT_SEEDS, play, write_evaluation
+from netmarl.linear import LinearController, method_name, read_gains
 
-__all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "make_controller",
-           "evaluate_controller"]
+__all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "LinearController",
+           "make_controller", "evaluate_controller"]
 
 CONTROLLERS = {"greedy": "atsc", "max_pressure": "atsc", "fixed_time": "atsc", "ovm_0": "cacc",
-               "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc"}
+               "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc", "linear": "cacc"}
 
 
 #: what each controller does, in a few words (printed beside its score)
@@ -42,6 +45,7 @@ CONTROLLER_NOTES = {
     "ovm_1": "alpha = 0.5, beta = 0: every vehicle follows the optimal-velocity target only",
     "ovm_2": "alpha = 0, beta = 0.5: every vehicle matches its predecessor's speed only",
     "ovm_3": "alpha = beta = 0.5: the constant OVM level that scores best",
+    "linear": "constant OVM gains tuned on validation episodes",
 }
 
 
@@ -58,14 +62,19 @@ class ConstantLevel:
         return self.actions
 
 
-def make_controller(name: str, env: BatchedEnv) -> Any:
-    """Build controller ``name`` for ``env``; raises ValueError for a wrong pairing."""
+def make_controller(name: str, env: BatchedEnv, gains: Any = None) -> Any:
+    """Build controller ``name`` for ``env`` (``linear`` with its ``gains``, ``[2]`` or
+    ``[N, 2]``); raises ValueError for a wrong pairing."""
     family = CONTROLLERS.get(name)
     if family is None:
         raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
     if scenario_family(env.spec.name) != family:
         raise ValueError(f"controller {name!r} is for {family.upper()} scenarios, not "
                          f"{env.spec.name!r}")
+    if name == "linear":
+        if gains is None:
+            raise ValueError("the linear controller needs its gains (a gains.json file)")
+        return LinearController(env, gains)
     if family == "cacc":
         return ConstantLevel(env, int(name[-1]))
     from netmarl.envs.atsc import controllers
@@ -77,18 +86,38 @@ def make_controller(name: str, env: BatchedEnv) -> Any:
 
 def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs",
                         seeds: Sequence[int] = DEFAULT_SEEDS, num_envs: int | None = None,
-                        env_overrides: dict[str, Any] | None = None, record: bool = True
-                        ) -> dict[str, Any]:
-    """Evaluate a baseline on ``seeds``; writes ``<root>/<scenario>/<controller>/seed0/eval``."""
+                        env_overrides: dict[str, Any] | None = None, record: bool = True,
+                        gains: str | Path | None = None) -> dict[str, Any]:
+    """Evaluate a baseline on ``seeds``; writes ``<root>/<scenario>/<controller>/seed0/eval``.
+
+    ``linear`` reads its gains from the file ``gains`` (default the hull search's
+    ``<root>/<scenario>/linear_hull/gains.json``), which must be of this scenario and its
+    overrides, and writes to ``linear_<region>`` instead of ``linear``.
+    """
     overrides = dict(env_overrides or {})
     env_config(scenario, **overrides)  # validate before anything starts
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
+    meta: dict[str, Any] = {"scenario": scenario, "algo": controller, "seed": 0,
+                            "trained_steps": 0}
+    folder, pairs = controller, None
+    if controller == "linear":
+        path = Path(gains) if gains is not None else \
+            Path(root) / scenario / method_name("hull") / "gains.json"
+        tuned = read_gains(path)
+        if tuned.scenario != scenario or tuned.env != overrides:
+            raise ValueError(f"{path} holds gains tuned on {tuned.scenario} with overrides "
+                             f"{tuned.env}, not {scenario} with {overrides}")
+        pairs = np.array(tuned.gains)  # [1, 2] shared by every follower, or [N, 2]
+        folder, pairs = method_name(tuned.region), pairs[0] if len(pairs) == 1 else pairs
+        meta.update({"region": tuned.region, "gains": [list(p) for p in tuned.gains],
+                     "gains_file": str(path)})
+    elif gains is not None:
+        raise ValueError(f"gains are for the linear controller, not {controller!r}")
     t0 = time.perf_counter()
-    results, traffic, trips = play(lambda env: make_controller(controller, env), scenario,
-                                   overrides, seeds, num_envs, record)
-    eval_dir = Path(root) / scenario / controller / "seed0" / "eval"
-    meta = {"scenario": scenario, "algo": controller, "seed": 0, "trained_steps": 0}
+    results, traffic, trips = play(lambda env: make_controller(controller, env, pairs),
+                                   scenario, overrides, seeds, num_envs, record)
+    eval_dir = Path(root) / scenario / folder / "seed0" / "eval"
     return write_evaluation(eval_dir, meta, overrides, results, traffic, trips,
                             scenario_entry(scenario).records == "platoon" and record,
                             time.perf_counter() - t0)

@@ -1,5 +1,5 @@
-"""The ``netmarl`` command line: ``scenarios``, ``algorithms``, ``train``, ``evaluate`` (here)
-and ``sweep``, ``plot``, ``report`` (:mod:`netmarl.experiments.cli`).
+"""The ``netmarl`` command line: ``scenarios``, ``algorithms``, ``train``, ``evaluate``,
+``tune-linear`` (here) and ``sweep``, ``plot``, ``report`` (:mod:`netmarl.experiments.cli`).
 
 Bad input ends in one line on stderr and exit status 2; ``--debug`` shows the traceback.
 """
@@ -126,8 +126,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if not args.scenario or args.run_dir:
             raise ValueError("--controller needs --scenario and no RUN_DIR")
         summary = evaluate_controller(args.scenario, args.controller, args.root, seeds,
-                                      num_envs=args.envs, env_overrides=_overrides(args.set))
-        args.run_dir = str(Path(args.root) / args.scenario / args.controller / "seed0")
+                                      num_envs=args.envs, env_overrides=_overrides(args.set),
+                                      gains=args.gains)
+        folder = args.controller
+        if "region" in summary:
+            from netmarl.linear import method_name
+
+            folder = method_name(summary["region"])
+        args.run_dir = str(Path(args.root) / args.scenario / folder / "seed0")
+    elif args.gains:
+        raise ValueError("--gains is for --controller linear")
     elif not args.run_dir:
         raise ValueError("give a RUN_DIR, or --controller with --scenario")
     else:
@@ -145,15 +153,54 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         from netmarl.baselines import CONTROLLER_NOTES
 
         where = f" ({CONTROLLER_NOTES[args.controller]})"
+        if "region" in summary:
+            from netmarl.linear import REGIONS
+
+            where = (f" ({REGIONS[summary['region']]}, (alpha, beta) = "
+                     f"{_pairs_text(summary['gains'])})")
     print(f"{summary['scenario']} {summary['algo']}{where}: mean reward per step "
           f"{summary['mean_reward']:.2f} +- {summary['std_reward']:.2f} over "
           f"{summary['episodes']} episodes{extra} -> {Path(args.run_dir) / 'eval'}")
     return 0
 
 
+def _pairs_text(pairs: Sequence[Sequence[float]]) -> str:
+    return ", ".join(f"({a:g}, {b:g})" for a, b in pairs)
+
+
+def _cmd_tune_linear(args: argparse.Namespace) -> int:
+    from netmarl.evaluate import parse_seeds
+    from netmarl.linear import (
+        REGIONS,
+        VALIDATION_SEEDS,
+        method_name,
+        parse_grid_values,
+        tune_linear,
+    )
+
+    grid: dict[str, object] = {}
+    for pair in args.grid:
+        key, sep, values = pair.partition("=")
+        if not sep or key.strip() not in ("alpha", "beta"):
+            raise ValueError(f"--grid {pair!r}: expected alpha=VALUES or beta=VALUES")
+        grid[key.strip()] = parse_grid_values(values)
+    seeds = parse_seeds(args.seeds) if args.seeds else list(VALIDATION_SEEDS)
+    region = "free" if args.unrestricted else "hull"
+    out = _plain_path("--out", args.out) if args.out is not None else None
+    tuned = tune_linear(args.scenario, region, grid.get("alpha"), grid.get("beta"), seeds,
+                        _overrides(args.set), _plain_path("--root", args.root), out)
+    path = out or Path(args.root) / args.scenario / method_name(region) / "gains.json"
+    print(f"{args.scenario} linear ({REGIONS[region]}): (alpha, beta) = "
+          f"{_pairs_text(tuned.gains)}, the best of {len(tuned.grid_alpha)} x "
+          f"{len(tuned.grid_beta)} pairs: mean reward per step "
+          f"{tuned.validation_mean_reward:.2f} on {len(seeds)} validation episodes "
+          f"({tuned.validation_collisions} collided) -> {path}")
+    return 0
+
+
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "scenarios": _cmd_scenarios, "algorithms": _cmd_algorithms, "train": _cmd_train,
-    "evaluate": _cmd_evaluate}
+    "evaluate": _cmd_evaluate, "tune-linear": _cmd_tune_linear}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -198,11 +245,39 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--envs", type=int, help="copies evaluated together")
     ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
     ev.add_argument("--controller", help="evaluate a non-learning baseline instead of a run: "
-                    "greedy, fixed_time (ATSC), ovm_0..ovm_3 (CACC constant OVM level)")
+                    "greedy, fixed_time, max_pressure (ATSC), ovm_0..ovm_3 (CACC constant OVM "
+                    "level), linear (CACC constant gains from `netmarl tune-linear`)")
+    ev.add_argument("--gains", help="gains file of --controller linear (default "
+                    "ROOT/<scenario>/linear_hull/gains.json); results go to "
+                    "ROOT/<scenario>/linear_hull or linear_free, the file's search region")
     ev.add_argument("--scenario", help="scenario of --controller")
     ev.add_argument("--root", default="runs", help="runs root for --controller results")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="scenario override for --controller, e.g. episode_seconds=900")
+    tl = sub.add_parser(
+        "tune-linear", help="tune a CACC linear controller's constant gains on validation "
+        "episodes",
+        description="Score every (alpha, beta) of a grid, the same OVM gains for every "
+        "follower, on the validation episodes (default 5000:5500:10, disjoint from the "
+        "evaluation seeds) and keep the best mean reward per step. Writes "
+        "ROOT/<scenario>/linear_hull (or linear_free)/gains.json and grid.csv; evaluate it "
+        "with `netmarl evaluate --controller linear`.")
+    tl.add_argument("--scenario", required=True, choices=("cacc_catchup", "cacc_slowdown"))
+    region = tl.add_mutually_exclusive_group()
+    region.add_argument("--hull", action="store_true",
+                        help="gains inside the hull of the four action levels, [0, 0.5] each "
+                        "(the default)")
+    region.add_argument("--unrestricted", action="store_true",
+                        help="larger gains, [0, 1 / (2 control_interval)] each (5 at 0.1 s)")
+    tl.add_argument("--grid", action="append", default=[], metavar="GAIN=VALUES",
+                    help="alpha=V1,V2,... or beta=START:STOP:STEP (STOP included); default 21 "
+                    "values over the region, for each gain")
+    tl.add_argument("--seeds", help="validation episodes, START:STOP[:STEP] or a comma list "
+                    "(default 5000:5500:10)")
+    tl.add_argument("--root", default="runs", help="runs root of the default gains file")
+    tl.add_argument("--out", help="gains file to write (grid.csv goes beside it)")
+    tl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scenario override, e.g. n_vehicles=16 (evaluate with the same)")
     try:  # sweep / plot / report live with the experiment tooling
         from netmarl.experiments.cli import register
     except ImportError:

@@ -46,7 +46,8 @@ _EXTRA_COLORS = ("#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd
 DISPLAY_NAMES: dict[str, str] = {
     "imagcomm": "ImagComm", "neurcomm": "NeurComm", "commnet": "CommNet", "dial": "DIAL",
     "ia2c": "IA2C", "ia2c_fp": "IA2C-FP", "ia2c_cu": "IA2C-CU", "neurcomm_2hop": "NeurComm-2Hop",
-    "greedy": "Greedy", "fixed_time": "Fixed-time"}
+    "greedy": "Greedy", "fixed_time": "Fixed-time", "linear_hull": "linear (in hull)",
+    "linear_free": "linear (unrestricted)"}
 SCENARIO_TITLES: dict[str, str] = {
     "atsc_grid": "ATSC Grid", "atsc_monaco": "ATSC Monaco", "cacc_catchup": "CACC Catch-up",
     "cacc_slowdown": "CACC Slow-down"}
