@@ -61,10 +61,10 @@ def test_a_grid_of_the_four_levels_finds_ovm_3_with_its_score(tmp_path):
     assert tuned.gains == [(0.5, 0.5)]
     folder = tmp_path / "cacc_catchup" / "linear_hull"
     rows = (folder / "grid.csv").read_text().splitlines()
-    assert rows[0] == "alpha,beta,mean_reward,collisions" and len(rows) == 5
+    assert rows[0] == "follower,alpha,beta,mean_reward,collisions" and len(rows) == 5
     scores = {}
     for row in rows[1:]:
-        a, b, mean, hits = row.split(",")
+        _, a, b, mean, hits = row.split(",")
         scores[float(a), float(b)] = (float(mean), int(hits))
     for level, (a, b) in enumerate(ACTION_GAINS):  # every point is one ovm_k controller
         want = evaluate_controller("cacc_catchup", f"ovm_{level}", tmp_path / "ovm",
@@ -91,6 +91,24 @@ def test_the_best_pair_is_the_best_score_and_ties_go_to_the_first(tmp_path, monk
     monkeypatch.setattr(linear, "score_gains", flat)
     assert tune_linear("cacc_slowdown", "free", [2.0, 1.0], [3.0, 0.5],
                        root=tmp_path).gains == [(1.0, 0.5)]
+
+
+def test_the_per_follower_pass_finds_each_followers_best_pair(tmp_path, monkeypatch):
+    targets = np.array([[0.1 * (i % 6), 0.5 - 0.05 * i] for i in range(8)])  # on the grid
+
+    def separable(scenario, gains, seeds, env_overrides=None):  # best: follower i at target i
+        g = np.broadcast_to(np.asarray(gains)[:, None, :] if np.ndim(gains) == 2 else gains,
+                            (len(gains), 8, 2))
+        return -((g - targets) ** 2).sum(axis=(1, 2)), np.zeros(len(g), dtype=int)
+
+    monkeypatch.setattr(linear, "score_gains", separable)
+    grid = parse_grid_values("0:0.5:0.05")
+    tuned = tune_linear("cacc_catchup", "hull", grid, grid, root=tmp_path, per_follower=True)
+    np.testing.assert_allclose(tuned.gains, targets, atol=1e-12)
+    assert tuned.per_follower and tuned.validation_mean_reward == pytest.approx(0.0, abs=1e-20)
+    folder = tmp_path / "cacc_catchup" / "linear_hull_per_follower"
+    rows = (folder / "grid.csv").read_text().splitlines()
+    assert len(rows) == 1 + 9 * 121 and rows[1].startswith("all,") and rows[-1].startswith("7,")
 
 
 def test_the_search_plays_only_validation_episodes(tmp_path, monkeypatch):
@@ -178,11 +196,19 @@ def test_cli_tune_then_evaluate_then_report(tmp_path, capsys):
                  "--root", root, "--episodes", "2", "--gains",
                  str(tmp_path / "cacc_catchup" / "linear_free" / "gains.json")]) == 0
     assert "unrestricted" in capsys.readouterr().out
+    assert main(["tune-linear", "--scenario", "cacc_catchup", "--root", root, "--per-follower",
+                 "--grid", "alpha=0.4,0.5", "--grid", "beta=0.5", "--seeds", "5000,5010"]) == 0
+    assert "per follower" in capsys.readouterr().out
+    assert main(["evaluate", "--controller", "linear", "--scenario", "cacc_catchup",
+                 "--root", root, "--episodes", "2", "--gains", str(
+                     tmp_path / "cacc_catchup" / "linear_hull_per_follower" / "gains.json")]) == 0
+    assert "linear_hull_per_follower/seed0/eval" in capsys.readouterr().out
     assert main(["evaluate", "--controller", "ovm_3", "--scenario", "cacc_catchup",
                  "--root", root, "--episodes", "2"]) == 0
     assert main(["report", root, "--out", str(tmp_path / "report.md")]) == 0
     report = (tmp_path / "report.md").read_text()
-    assert "| linear (unrestricted) |" in report and "| ovm_3 |" in report
+    for label in ("linear (unrestricted)", "linear (in hull, per follower)", "ovm_3"):
+        assert f"| {label} |" in report
     capsys.readouterr()
     for argv, match in (
             (["tune-linear", "--scenario", "cacc_catchup", "--root", root,

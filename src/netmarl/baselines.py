@@ -92,7 +92,8 @@ def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs
 
     ``linear`` reads its gains from the file ``gains`` (default the hull search's
     ``<root>/<scenario>/linear_hull/gains.json``), which must be of this scenario and its
-    overrides, and writes to ``linear_<region>`` instead of ``linear``.
+    overrides, and writes to its method folder (``linear_<region>``, or
+    ``linear_<region>_per_follower``) instead of ``linear``.
     """
     overrides = dict(env_overrides or {})
     env_config(scenario, **overrides)  # validate before anything starts
@@ -109,9 +110,10 @@ def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs
             raise ValueError(f"{path} holds gains tuned on {tuned.scenario} with overrides "
                              f"{tuned.env}, not {scenario} with {overrides}")
         pairs = np.array(tuned.gains)  # [1, 2] shared by every follower, or [N, 2]
-        folder, pairs = method_name(tuned.region), pairs[0] if len(pairs) == 1 else pairs
+        folder = method_name(tuned.region, tuned.per_follower)
+        pairs = pairs[0] if len(pairs) == 1 else pairs
         meta.update({"region": tuned.region, "gains": [list(p) for p in tuned.gains],
-                     "gains_file": str(path)})
+                     "gains_file": str(path), "method": folder})
     elif gains is not None:
         raise ValueError(f"gains are for the linear controller, not {controller!r}")
     t0 = time.perf_counter()

@@ -128,11 +128,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         summary = evaluate_controller(args.scenario, args.controller, args.root, seeds,
                                       num_envs=args.envs, env_overrides=_overrides(args.set),
                                       gains=args.gains)
-        folder = args.controller
-        if "region" in summary:
-            from netmarl.linear import method_name
-
-            folder = method_name(summary["region"])
+        folder = summary.get("method", args.controller)  # linear: its region's folder
         args.run_dir = str(Path(args.root) / args.scenario / folder / "seed0")
     elif args.gains:
         raise ValueError("--gains is for --controller linear")
@@ -188,9 +184,12 @@ def _cmd_tune_linear(args: argparse.Namespace) -> int:
     region = "free" if args.unrestricted else "hull"
     out = _plain_path("--out", args.out) if args.out is not None else None
     tuned = tune_linear(args.scenario, region, grid.get("alpha"), grid.get("beta"), seeds,
-                        _overrides(args.set), _plain_path("--root", args.root), out)
-    path = out or Path(args.root) / args.scenario / method_name(region) / "gains.json"
-    print(f"{args.scenario} linear ({REGIONS[region]}): (alpha, beta) = "
+                        _overrides(args.set), _plain_path("--root", args.root), out,
+                        per_follower=args.per_follower)
+    path = out or Path(args.root) / args.scenario / method_name(
+        region, args.per_follower) / "gains.json"
+    how = ", per follower" if args.per_follower else ""
+    print(f"{args.scenario} linear ({REGIONS[region]}{how}): (alpha, beta) = "
           f"{_pairs_text(tuned.gains)}, the best of {len(tuned.grid_alpha)} x "
           f"{len(tuned.grid_beta)} pairs: mean reward per step "
           f"{tuned.validation_mean_reward:.2f} on {len(seeds)} validation episodes "
@@ -261,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
         "follower, on the validation episodes (default 5000:5500:10, disjoint from the "
         "evaluation seeds) and keep the best mean reward per step. Writes "
         "ROOT/<scenario>/linear_hull (or linear_free)/gains.json and grid.csv; evaluate it "
-        "with `netmarl evaluate --controller linear`.")
+        "with `netmarl evaluate --controller linear --gains FILE`.")
     tl.add_argument("--scenario", required=True, choices=("cacc_catchup", "cacc_slowdown"))
     region = tl.add_mutually_exclusive_group()
     region.add_argument("--hull", action="store_true",
@@ -272,6 +271,10 @@ def build_parser() -> argparse.ArgumentParser:
     tl.add_argument("--grid", action="append", default=[], metavar="GAIN=VALUES",
                     help="alpha=V1,V2,... or beta=START:STOP:STEP (STOP included); default 21 "
                     "values over the region, for each gain")
+    tl.add_argument("--per-follower", action="store_true",
+                    help="then one pass over the followers, each trying every pair of the grid "
+                    "while the others keep theirs (N times the episodes); writes "
+                    "linear_<region>_per_follower/")
     tl.add_argument("--seeds", help="validation episodes, START:STOP[:STEP] or a comma list "
                     "(default 5000:5500:10)")
     tl.add_argument("--root", default="runs", help="runs root of the default gains file")

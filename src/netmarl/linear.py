@@ -18,9 +18,10 @@ Two search regions (:data:`REGIONS`):
 * ``free``: the OVM law with larger gains, the box ``[0, gain_limit(dt)]^2`` (``[0, 5]^2`` at the
   default 0.1 s step; :func:`~netmarl.envs.cacc.gain_limit` says why the bound).
 
-Results go under ``<root>/<scenario>/linear_<region>/``: ``gains.json`` and ``grid.csv`` from the
-search, ``seed0/eval/`` from the evaluation, so that ``netmarl report`` shows
-"linear (in hull)" and "linear (unrestricted)" beside the other methods.
+Results go under ``<root>/<scenario>/linear_<region>/`` (``linear_<region>_per_follower/`` for
+gains tuned per follower): ``gains.json`` and ``grid.csv`` from the search, ``seed0/eval/`` from
+the evaluation, so that ``netmarl report`` shows "linear (in hull)" and "linear (unrestricted)"
+beside the other methods.
 """
 
 from __future__ import annotations
@@ -58,9 +59,10 @@ HULL_LOW, HULL_HIGH = ACTION_GAINS.min(axis=0), ACTION_GAINS.max(axis=0)  # [2] 
 _CORNERS = (ACTION_GAINS == HULL_HIGH).astype(np.float64)  # [4, 2]
 
 
-def method_name(region: str) -> str:
-    """The method folder of a search region: ``linear_hull`` or ``linear_free``."""
-    return f"linear_{region}"
+def method_name(region: str, per_follower: bool = False) -> str:
+    """The method folder of a search region: ``linear_hull`` or ``linear_free``, with
+    ``_per_follower`` for gains tuned per follower."""
+    return f"linear_{region}" + ("_per_follower" if per_follower else "")
 
 
 def hull_mixture(gains: Any) -> np.ndarray:
@@ -133,6 +135,11 @@ class LinearGains(StrictModel):
     validation_collisions: int | None = None
     grid_alpha: list[float] = Field(default_factory=list)
     grid_beta: list[float] = Field(default_factory=list)
+
+    @property
+    def per_follower(self) -> bool:
+        """True when the file holds one pair per follower."""
+        return len(self.gains) > 1
 
 
 def read_gains(path: str | Path) -> LinearGains:
@@ -224,14 +231,19 @@ def score_gains(scenario: str, gains: Any, seeds: Sequence[int],
 def tune_linear(scenario: str, region: str = "hull", grid_alpha: Any = None,
                 grid_beta: Any = None, seeds: Sequence[int] = VALIDATION_SEEDS,
                 env_overrides: dict[str, Any] | None = None, root: str | Path = "runs",
-                out: str | Path | None = None) -> LinearGains:
+                out: str | Path | None = None, per_follower: bool = False) -> LinearGains:
     """Search the grid ``grid_alpha x grid_beta`` for the best shared gains on ``seeds``.
 
     The best pair has the highest mean per-step reward over the episodes (collided episodes
     count as the env scores them); ties go to the smallest alpha, then the smallest beta.
+    With ``per_follower``, one pass of coordinate search follows: follower 0, 1, ... in turn
+    tries every pair of the grid while the others keep theirs, and takes the best if it scores
+    strictly better (N times the shared search's episodes).
+
     Writes ``gains.json`` (:class:`LinearGains`) to ``out`` (default
-    ``<root>/<scenario>/linear_<region>/gains.json``) and every point's score to ``grid.csv``
-    beside it.
+    ``<root>/<scenario>/<method_name(region, per_follower)>/gains.json``) and every scored
+    setting to ``grid.csv`` beside it (``follower`` "all" for the shared pairs, else the
+    follower that moved).
 
     Raises:
         ValueError: a scenario that is not CACC, grid values outside the region's box, or seeds
@@ -257,19 +269,37 @@ def tune_linear(scenario: str, region: str = "hull", grid_alpha: Any = None,
     pairs = np.stack(np.meshgrid(grids["alpha"], grids["beta"], indexing="ij"),
                      axis=-1).reshape(-1, 2)  # [P, 2], alpha-major
     means, collisions = score_gains(scenario, pairs, seeds, overrides)
+    rows = _grid_rows("all", pairs, means, collisions)
     best = int(np.argmax(means))
+    gains = pairs[best][None]  # [1, 2]: shared by every follower
+    score, hits = float(means[best]), int(collisions[best])
+    if per_follower:
+        gains = np.repeat(gains, cfg.n_vehicles, axis=0)  # [N, 2]
+        for i in range(cfg.n_vehicles):
+            candidates = np.repeat(gains[None], len(pairs), axis=0)  # [P, N, 2]
+            candidates[:, i] = pairs
+            means, collisions = score_gains(scenario, candidates, seeds, overrides)
+            rows += _grid_rows(str(i), pairs, means, collisions)
+            best = int(np.argmax(means))
+            if means[best] > score:
+                gains[i] = pairs[best]
+                score, hits = float(means[best]), int(collisions[best])
     result = build(LinearGains, {
-        "scenario": scenario, "region": region, "gains": [pairs[best].tolist()],
-        "env": overrides, "validation_seeds": list(seeds),
-        "validation_mean_reward": float(means[best]),
-        "validation_collisions": int(collisions[best]),
-        "grid_alpha": grids["alpha"].tolist(), "grid_beta": grids["beta"].tolist()},
-        where="tune_linear")
+        "scenario": scenario, "region": region, "gains": gains.tolist(), "env": overrides,
+        "validation_seeds": list(seeds), "validation_mean_reward": score,
+        "validation_collisions": hits, "grid_alpha": grids["alpha"].tolist(),
+        "grid_beta": grids["beta"].tolist()}, where="tune_linear")
     path = Path(out) if out is not None else \
-        Path(root) / scenario / method_name(region) / "gains.json"
+        Path(root) / scenario / method_name(region, per_follower) / "gains.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(result.model_dump_json(indent=2) + "\n", encoding="utf-8")
-    write_rows(path.with_name("grid.csv"), [
-        {"alpha": float(a), "beta": float(b), "mean_reward": float(m), "collisions": int(c)}
-        for (a, b), m, c in zip(pairs, means, collisions)])
+    write_rows(path.with_name("grid.csv"), rows)
     return result
+
+
+def _grid_rows(follower: str, pairs: np.ndarray, means: np.ndarray, collisions: np.ndarray
+               ) -> list[dict[str, Any]]:
+    """``grid.csv`` rows: each pair's score when ``follower`` (or "all") applies it."""
+    return [{"follower": follower, "alpha": float(a), "beta": float(b),
+             "mean_reward": float(m), "collisions": int(c)}
+            for (a, b), m, c in zip(pairs, means, collisions)]

@@ -47,7 +47,9 @@ DISPLAY_NAMES: dict[str, str] = {
     "imagcomm": "ImagComm", "neurcomm": "NeurComm", "commnet": "CommNet", "dial": "DIAL",
     "ia2c": "IA2C", "ia2c_fp": "IA2C-FP", "ia2c_cu": "IA2C-CU", "neurcomm_2hop": "NeurComm-2Hop",
     "greedy": "Greedy", "fixed_time": "Fixed-time", "linear_hull": "linear (in hull)",
-    "linear_free": "linear (unrestricted)"}
+    "linear_free": "linear (unrestricted)",
+    "linear_hull_per_follower": "linear (in hull, per follower)",
+    "linear_free_per_follower": "linear (unrestricted, per follower)"}
 SCENARIO_TITLES: dict[str, str] = {
     "atsc_grid": "ATSC Grid", "atsc_monaco": "ATSC Monaco", "cacc_catchup": "CACC Catch-up",
     "cacc_slowdown": "CACC Slow-down"}
