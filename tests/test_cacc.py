@@ -280,3 +280,43 @@ def test_gains_actions_step_as_their_gains_and_bad_ones_are_refused(backend):
         assert "\n" not in str(err.value)
     with pytest.raises(ValueError, match="or a gains action of shape"):
         env.step(as_input(np.zeros((2, 8, 3))))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_the_gains_option_takes_only_gains_within_its_bounds(backend):
+    """``action=gains``: two continuous entries per follower in ``[0, gain_max]``, stepping as
+    the same gains action of the four-level scenario; integer and mixed actions refused."""
+    import torch
+
+    def as_input(x):
+        return torch.from_numpy(x) if backend == "torch" else x
+
+    env = make("cacc_catchup", num_envs=2, action="gains", gain_max=2.0, backend=backend,
+               dtype="float64")
+    assert env.spec.action_sizes == (2,) * 8 and env.spec.action_bounds == (0.0, 2.0)
+    levels = make("cacc_catchup", num_envs=2)
+    assert levels.spec.action_bounds is None
+    env.reset(seed=9)
+    levels.reset(seed=9)
+    gains = np.random.default_rng(1).uniform(0.0, 2.0, size=(2, 8, 2))
+    for _ in range(20):
+        got, want = env.step(as_input(gains)), levels.step(gains)
+        np.testing.assert_allclose(np.asarray(got[1]), want[1], rtol=1e-6)
+    for bad, match in ((np.full((2, 8), 3), "takes a gains action"),
+                       (np.full((2, 8, 4), 0.25), "takes a gains action"),
+                       (np.full((2, 8, 2), 2.5), r"outside \[0, 2\]")):
+        with pytest.raises(ValueError, match=match) as err:
+            env.step(as_input(bad))
+        assert "\n" not in str(err.value)
+
+
+def test_gains_option_bounds():
+    assert make("cacc_slowdown", action="gains").spec.action_bounds == (0.0, 5.0)
+    assert make("cacc_slowdown", action="gains", control_interval=0.2).spec.action_bounds == (
+        0.0, 2.5)
+    with pytest.raises(ValueError, match="gain_max bounds the gains of action=gains"):
+        make("cacc_slowdown", gain_max=1.0)
+    with pytest.raises(ValueError, match=r"gain_max \(6\) must be at most .* = 5"):
+        make("cacc_slowdown", action="gains", gain_max=6.0)
+    with pytest.raises(ValueError, match="action="):
+        make("cacc_slowdown", action="continuous")

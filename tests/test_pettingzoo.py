@@ -41,3 +41,13 @@ def test_collision_is_termination_full_length_is_truncation():
     obs, _ = env.reset(seed=12)
     assert set(obs) == set(env.possible_agents)
     assert obs["v0"].shape == (5,) and obs["v0"].dtype == np.float32
+
+
+def test_gains_actions_are_a_box_and_pass_the_api_test():
+    env = make_parallel_env("cacc_slowdown", action="gains", gain_max=2.0)
+    space = env.action_space("v0")
+    assert space.shape == (2,) and float(space.low.min()) == 0.0 and float(space.high.max()) == 2.0
+    parallel_api_test(env, num_cycles=650)
+    env.reset(seed=3)
+    _, reward, _, _, _ = env.step({a: np.array([0.5, 1.5], dtype=np.float32) for a in env.agents})
+    assert len(reward) == 8

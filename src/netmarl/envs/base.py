@@ -58,6 +58,9 @@ class EnvSpec:
         episode_steps: control steps in a full episode.
         simulator: ``"numpy"`` or ``"sumo"``.
         obs_low / obs_high: bounds of one observation entry (may be infinite).
+        action_bounds: None for discrete actions; for continuous ones the (low, high) of every
+            entry, and ``action_sizes[i]`` is then agent ``i``'s number of entries (CACC with
+            ``action=gains``: 2, its alpha and beta).
     """
 
     name: str
@@ -70,6 +73,7 @@ class EnvSpec:
     obs_low: float = -np.inf
     obs_high: float = np.inf
     extras: dict[str, Any] = field(default_factory=dict, compare=False)
+    action_bounds: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.agent_ids)

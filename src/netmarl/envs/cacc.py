@@ -34,7 +34,7 @@ from netmarl.envs.base import BatchedEnv, EnvSpec, check_actions, ensure_steppab
 from netmarl.graph import AgentGraph
 
 __all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed",
-           "action_gains", "gain_limit"]
+           "action_gains", "gain_limit", "gain_bounds"]
 
 #: (alpha, beta) of the OVM controller for actions 0..3 (docs/environments.md, "CACC: dynamics").
 ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
@@ -56,10 +56,17 @@ def gain_limit(control_interval: float) -> float:
     return 0.5 / control_interval
 
 
+def gain_bounds(spec: EnvSpec) -> tuple[float, float]:
+    """The (low, high) of every gain of a gains action: the scenario's ``action_bounds`` with
+    ``action=gains``, else ``[0, gain_limit(dt)]``."""
+    return spec.action_bounds or (0.0, gain_limit(spec.control_interval))
+
+
 def action_gains(actions: Any, spec: EnvSpec, num_envs: int) -> np.ndarray:
     """The (alpha, beta) gains ``[B, N, 2]`` that a joint action applies.
 
-    ``actions`` is one of
+    With the scenario option ``action=gains`` (``spec.action_bounds`` set) only a gains action
+    is accepted, within those bounds. Otherwise ``actions`` is one of
 
     * ``[B, N]`` integers in ``0..3``: one level of :data:`ACTION_GAINS` each;
     * a *mixed action* ``[B, N, 4]``: per follower a probability over the four levels, which
@@ -72,18 +79,23 @@ def action_gains(actions: Any, spec: EnvSpec, num_envs: int) -> np.ndarray:
       gains (:mod:`netmarl.linear`).
     """
     arr = np.asarray(actions)
-    if arr.ndim != 3:
-        return ACTION_GAINS[check_actions(arr, spec, num_envs)]
-    levels = len(ACTION_GAINS)
-    if arr.shape == (num_envs, spec.n_agents, 2) and arr.dtype.kind == "f":
-        limit = gain_limit(spec.control_interval)
-        bad = ~np.isfinite(arr) | (arr < 0.0) | (arr > limit)
+    is_gains = arr.shape == (num_envs, spec.n_agents, 2) and arr.dtype.kind == "f"
+    if spec.action_bounds is not None and not is_gains:
+        raise ValueError(f"{spec.name} with action=gains takes a gains action, floats of shape "
+                         f"(num_envs={num_envs}, n_agents={spec.n_agents}, 2); got {arr.dtype} "
+                         f"{arr.shape} (set action=levels for the four levels)")
+    if is_gains:
+        low, high = gain_bounds(spec)
+        bad = ~np.isfinite(arr) | (arr < low) | (arr > high)
         if bad.any():
             b, i, k = np.argwhere(bad)[0]
             raise ValueError(f"gain {('alpha', 'beta')[k]} = {arr[b, i, k]:g} of agent "
-                             f"{spec.agent_ids[i]!r} (copy {b}) is outside [0, {limit:g}], the "
-                             f"gains of a {spec.control_interval:g} s control step (1 / (2 dt))")
+                             f"{spec.agent_ids[i]!r} (copy {b}) is outside [{low:g}, {high:g}], "
+                             "the bounds of a gains action")
         return arr.astype(np.float64)
+    if arr.ndim != 3:
+        return ACTION_GAINS[check_actions(arr, spec, num_envs)]
+    levels = len(ACTION_GAINS)
     if arr.shape != (num_envs, spec.n_agents, levels) or arr.dtype.kind != "f":
         raise ValueError(f"a mixed action must be floats of shape (num_envs={num_envs}, "
                          f"n_agents={spec.n_agents}, {levels}), or a gains action of shape "
@@ -127,6 +139,13 @@ class CACCConfig(StrictModel):
         "platoons as tensors on the training device, netmarl.envs.cacc_torch)")
     dtype: Literal["float64", "float32"] = Field(
         "float64", description="arithmetic of the torch backend (numpy computes in float64)")
+    action: Literal["levels", "gains"] = Field(
+        "levels", description="levels: each follower picks one of the four (alpha, beta) levels "
+        "(the paper's); gains: each follower gives its (alpha, beta) itself, a [B, N, 2] action "
+        "within [0, gain_max]")
+    gain_max: float | None = Field(
+        None, gt=0, description="action=gains: the upper bound of both gains (default and at "
+        "most 1 / (2 control_interval))")
 
     @model_validator(mode="after")
     def _check(self) -> CACCConfig:
@@ -135,11 +154,27 @@ class CACCConfig(StrictModel):
                              f"({self.headway_st})")
         if self.episode_steps < 1:
             raise ValueError("episode_seconds / control_interval must be at least one step")
+        if self.gain_max is not None:
+            limit = gain_limit(self.control_interval)
+            if self.action != "gains":
+                raise ValueError("gain_max bounds the gains of action=gains; set action=gains "
+                                 "or leave gain_max out")
+            if self.gain_max > limit:
+                raise ValueError(f"gain_max ({self.gain_max:g}) must be at most 1 / (2 "
+                                 f"control_interval) = {limit:g}")
         return self
 
     @property
     def episode_steps(self) -> int:
         return int(round(self.episode_seconds / self.control_interval))
+
+    @property
+    def action_bounds(self) -> tuple[float, float] | None:
+        """(low, high) of every gain with ``action=gains``; None for the four levels."""
+        if self.action == "levels":
+            return None
+        return 0.0, self.gain_max if self.gain_max is not None else gain_limit(
+            self.control_interval)
 
 
 def ovm_speed(h: np.ndarray, cfg: CACCConfig) -> np.ndarray:
@@ -175,9 +210,11 @@ class CACCEnv(BatchedEnv):
         self.graph = AgentGraph.chain(cfg.n_vehicles)
         self.spec = EnvSpec(
             name=f"cacc_{cfg.scenario}", agent_ids=self.graph.agent_ids,
-            obs_sizes=(N_FEATURES,) * cfg.n_vehicles, action_sizes=(4,) * cfg.n_vehicles,
+            obs_sizes=(N_FEATURES,) * cfg.n_vehicles,
+            # four levels, or two gains within action_bounds (alpha, beta)
+            action_sizes=(len(ACTION_GAINS) if cfg.action == "levels" else 2,) * cfg.n_vehicles,
             control_interval=cfg.control_interval, episode_steps=cfg.episode_steps,
-            simulator="numpy")
+            simulator="numpy", action_bounds=cfg.action_bounds)
         B, N, T = num_envs, cfg.n_vehicles, cfg.episode_steps
         self._rows = np.arange(B)
         self._h = np.zeros((B, N))  # headway to predecessor (m)
@@ -267,7 +304,8 @@ class CACCEnv(BatchedEnv):
 
         Args:
             actions: ``[B, N]`` integers in ``0..3``, a mixed action ``[B, N, 4]`` or a
-                gains action ``[B, N, 2]`` (:func:`action_gains`).
+                gains action ``[B, N, 2]`` (:func:`action_gains`); with ``action=gains``
+                only the last.
 
         Returns:
             ``obs [B, N, 5]``, ``reward [B, N]``, ``done [B]``, ``info`` (see ``envs.base``).

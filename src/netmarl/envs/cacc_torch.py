@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from netmarl.envs.base import BatchedEnv, EnvStateError, resolve_seeds
-from netmarl.envs.cacc import ACTION_GAINS, CACCConfig, CACCEnv, action_gains, gain_limit
+from netmarl.envs.cacc import ACTION_GAINS, CACCConfig, CACCEnv, action_gains, gain_bounds
 
 __all__ = ["TorchCACCEnv"]
 
@@ -162,11 +162,11 @@ class TorchCACCEnv(BatchedEnv):
         """
         if a.ndim == 3 and a.shape == (self.num_envs, self.config.n_vehicles, 2) \
                 and a.is_floating_point():
-            limit = gain_limit(self.config.control_interval)
-            if bool((~torch.isfinite(a) | (a < 0.0) | (a > limit)).any()):
+            low, high = gain_bounds(self.spec)
+            if bool((~torch.isfinite(a) | (a < low) | (a > high)).any()):
                 action_gains(a.cpu().numpy(), self.spec, self.num_envs)  # raises, one line
             return a.to(self.dtype)
-        if a.ndim == 3:
+        if a.ndim == 3 or self.spec.action_bounds is not None:  # mixed, or refused
             gains = action_gains(a.cpu().numpy(), self.spec, self.num_envs)
             return torch.as_tensor(gains, dtype=self.dtype, device=self.device)
         shape = (self.num_envs, self.config.n_vehicles)

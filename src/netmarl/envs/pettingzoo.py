@@ -1,7 +1,9 @@
 """PettingZoo ``ParallelEnv`` adapter over one copy of any netmarl scenario.
 
 Each agent observes its own unpadded local state (``Box`` of ``spec.obs_sizes[i]`` float32) and
-picks a ``Discrete(spec.action_sizes[i])`` action. An episode that runs to its full length ends in
+picks a ``Discrete(spec.action_sizes[i])`` action, or with continuous actions
+(``spec.action_bounds``, CACC's ``action=gains``) a ``Box`` of ``spec.action_sizes[i]`` entries
+within those bounds. An episode that runs to its full length ends in
 *truncation*; one that ends early (a CACC collision) ends in *termination*. After either, the
 agent list is empty until ``reset``.
 """
@@ -38,8 +40,11 @@ class NetmarlParallelEnv(ParallelEnv):
             a: spaces.Box(low=np.float32(spec.obs_low), high=np.float32(spec.obs_high),
                           shape=(n,), dtype=np.float32)
             for a, n in self._obs_sizes.items()}
-        self.action_spaces = {a: spaces.Discrete(n)
-                              for a, n in zip(spec.agent_ids, spec.action_sizes)}
+        self.action_spaces: dict[str, spaces.Space] = {
+            a: spaces.Discrete(n) if spec.action_bounds is None else spaces.Box(
+                low=np.float32(spec.action_bounds[0]), high=np.float32(spec.action_bounds[1]),
+                shape=(n,), dtype=np.float32)
+            for a, n in zip(spec.agent_ids, spec.action_sizes)}
         self._next_seed: int | None = None
 
     def observation_space(self, agent: str) -> spaces.Space:
@@ -65,7 +70,11 @@ class NetmarlParallelEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"step() is missing actions for agents {missing}")
-        joint = np.array([[int(actions[a]) for a in self.possible_agents]], dtype=np.int64)
+        if self.env.spec.action_bounds is None:
+            joint = np.array([[int(actions[a]) for a in self.possible_agents]], dtype=np.int64)
+        else:  # [1, N, entries]
+            joint = np.array([[np.asarray(actions[a], dtype=np.float64)
+                               for a in self.possible_agents]])
         obs, reward, done, info = self.env.step(joint)
         finished = bool(done[0])
         full_length = int(info["step"][0]) >= self.env.spec.episode_steps
