@@ -7,9 +7,11 @@
   controller (docs/environments.md, "CACC: dynamics"). A constant level can score better than a
   learned policy that sometimes collides (a collision costs -1000 per vehicle per step for the
   rest of its 60-step block), which is why the reproduction reports them beside the learned
-  methods.
+  methods; and ``linear``, constant OVM gains chosen by a grid search on validation episodes
+  (:mod:`netmarl.linear`, ``netmarl tune-linear``), inside the hull of the four levels or not.
 
-Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` (on a network of the user's own,
+Results go to ``<root>/<scenario>/<controller>/seed0/eval/`` (``linear``: ``linear_hull`` or
+``linear_free``, its search region; on a network of the user's own,
 ``<controller>__net=<network>``; ``conditions/<name>/`` beside ``eval/`` under changed
 conditions) so that ``netmarl report`` shows them in the same tables.
 """
@@ -34,12 +36,13 @@ from netmarl.evaluate import (
     play,
     write_evaluation,
 )
+from netmarl.linear import LinearController, method_name, read_gains
 
-__all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "make_controller",
-           "evaluate_controller", "controller_run_dir", "NETWORK_KEYS"]
+__all__ = ["CONTROLLERS", "CONTROLLER_NOTES", "ConstantLevel", "LinearController",
+           "make_controller", "evaluate_controller", "controller_run_dir", "NETWORK_KEYS"]
 
 CONTROLLERS = {"greedy": "atsc", "max_pressure": "atsc", "fixed_time": "atsc", "ovm_0": "cacc",
-               "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc"}
+               "ovm_1": "cacc", "ovm_2": "cacc", "ovm_3": "cacc", "linear": "cacc"}
 
 
 #: what each controller does, in a few words (printed beside its score)
@@ -51,6 +54,7 @@ CONTROLLER_NOTES = {
     "ovm_1": "alpha = 0.5, beta = 0: every vehicle follows the optimal-velocity target only",
     "ovm_2": "alpha = 0, beta = 0.5: every vehicle matches its predecessor's speed only",
     "ovm_3": "alpha = beta = 0.5: the constant OVM level that scores best",
+    "linear": "constant OVM gains tuned on validation episodes",
 }
 
 
@@ -67,14 +71,19 @@ class ConstantLevel:
         return self.actions
 
 
-def make_controller(name: str, env: BatchedEnv) -> Any:
-    """Build controller ``name`` for ``env``; raises ValueError for a wrong pairing."""
+def make_controller(name: str, env: BatchedEnv, gains: Any = None) -> Any:
+    """Build controller ``name`` for ``env`` (``linear`` with its ``gains``, ``[2]`` or
+    ``[N, 2]``); raises ValueError for a wrong pairing."""
     family = CONTROLLERS.get(name)
     if family is None:
         raise ValueError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
     if scenario_family(env.spec.name) != family:
         raise ValueError(f"controller {name!r} is for {family.upper()} scenarios, not "
                          f"{env.spec.name!r}")
+    if name == "linear":
+        if gains is None:
+            raise ValueError("the linear controller needs its gains (a gains.json file)")
+        return LinearController(env, gains)
     if family == "cacc":
         return ConstantLevel(env, int(name[-1]))
     from netmarl.envs.atsc import controllers
@@ -107,23 +116,43 @@ _UNSAFE = re.compile(r"[^A-Za-z0-9_.=+-]")
 def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs",
                         seeds: Sequence[int] = DEFAULT_SEEDS, num_envs: int | None = None,
                         env_overrides: dict[str, Any] | None = None, record: bool = True,
-                        conditions: dict[str, Any] | None = None, name: str | None = None
-                        ) -> dict[str, Any]:
+                        conditions: dict[str, Any] | None = None, name: str | None = None,
+                        gains: str | Path | None = None) -> dict[str, Any]:
     """Evaluate a baseline on ``seeds``; writes the ``eval/`` of :func:`controller_run_dir`.
 
     ``env_overrides`` are the scenario's settings (a trained run's, to compare with it, or a
     network of the user's own); ``conditions`` changes them as ``netmarl.evaluate.evaluate``
     does for a run, filed beside in ``seed0/conditions/<name>/`` (default name: the
     overrides', so that a run and a controller evaluated under the same overrides share it).
+    ``linear`` reads its gains from the file ``gains`` (default the hull search's
+    ``<root>/<scenario>/linear_hull/gains.json``), which must be tuned on this scenario and
+    ``env_overrides``, and is filed under its method (``linear_<region>``, or
+    ``linear_<region>_per_follower``) instead of ``linear``.
     """
+    base = dict(env_overrides or {})
     conditions = dict(conditions or {})
-    overrides = {**(env_overrides or {}), **conditions}
+    overrides = {**base, **conditions}
     env_config(scenario, **overrides)  # validate before anything starts
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
-    folder = controller_run_dir(root, scenario, controller, env_overrides)
     meta: dict[str, Any] = {"scenario": scenario, "algo": controller, "seed": 0,
                             "trained_steps": 0, **network_files(scenario, overrides)}
+    method, pairs = controller, None
+    if controller == "linear":
+        path = Path(gains) if gains is not None else \
+            Path(root) / scenario / method_name("hull") / "gains.json"
+        tuned = read_gains(path)
+        if tuned.scenario != scenario or tuned.env != base:
+            raise ValueError(f"{path} holds gains tuned on {tuned.scenario} with overrides "
+                             f"{tuned.env}, not {scenario} with {base}")
+        pairs = np.array(tuned.gains)  # [1, 2] shared by every follower, or [N, 2]
+        method = method_name(tuned.region, tuned.per_follower)
+        pairs = pairs[0] if len(pairs) == 1 else pairs
+        meta.update({"region": tuned.region, "gains": [list(p) for p in tuned.gains],
+                     "gains_file": str(path), "method": method})
+    elif gains is not None:
+        raise ValueError(f"gains are for the linear controller, not {controller!r}")
+    folder = controller_run_dir(root, scenario, method, base)
     eval_dir = folder / "eval"
     if conditions or name is not None:
         if not conditions:
@@ -133,8 +162,8 @@ def evaluate_controller(scenario: str, controller: str, root: str | Path = "runs
         eval_dir = condition_dir(folder, name, conditions)
         meta.update(condition=name, env_overrides=conditions)
     t0 = time.perf_counter()
-    results, traffic, trips = play(lambda env: make_controller(controller, env), scenario,
-                                   overrides, seeds, num_envs, record)
+    results, traffic, trips = play(lambda env: make_controller(controller, env, pairs),
+                                   scenario, overrides, seeds, num_envs, record)
     return write_evaluation(eval_dir, meta, overrides, results, traffic, trips,
                             scenario_entry(scenario).records == "platoon" and record,
                             time.perf_counter() - t0)
