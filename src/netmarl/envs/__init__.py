@@ -50,7 +50,7 @@ class ScenarioEntry:
     description: str
 
 
-_CACC = dict(factory="netmarl.envs.cacc:make_cacc", config="netmarl.envs.cacc:cacc_config",
+_CACC = dict(factory="netmarl.envs.cacc_factory:make_cacc", config="netmarl.envs.cacc:cacc_config",
              family="cacc", eval_actions="argmax", records="platoon")
 _ATSC = dict(factory="netmarl.envs.atsc:make_atsc", config="netmarl.envs.atsc:atsc_config",
              family="atsc", eval_actions="sampled", records="traffic")

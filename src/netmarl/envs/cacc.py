@@ -33,8 +33,7 @@ from netmarl.config import StrictModel, build
 from netmarl.envs.base import BatchedEnv, EnvSpec, check_actions, ensure_steppable, resolve_seeds
 from netmarl.graph import AgentGraph
 
-__all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed",
-           "action_gains"]
+__all__ = ["CACCConfig", "CACCEnv", "cacc_config", "ACTION_GAINS", "ovm_speed", "action_gains"]
 
 #: (alpha, beta) of the OVM controller for actions 0..3 (docs/environments.md, "CACC: dynamics").
 ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
@@ -330,15 +329,3 @@ def cacc_config(name: str, **overrides: Any) -> CACCConfig:
         raise ValueError("'scenario' is set by the scenario name, not as an override")
     return build(CACCConfig, {"scenario": name.removeprefix("cacc_"), **overrides}, where=name)
 
-
-def make_cacc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
-              device: Any = None, **overrides: Any) -> BatchedEnv:
-    """Factory behind ``netmarl.envs.make("cacc_catchup" | "cacc_slowdown", ...)``: the numpy
-    platoons, or with ``backend=torch`` the torch ones on ``device``."""
-    cfg = cacc_config(name, **overrides)
-    if cfg.backend == "torch":
-        from netmarl.envs.cacc_torch import TorchCACCEnv
-
-        return TorchCACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset,
-                            device=device)
-    return CACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset)
