@@ -12,11 +12,12 @@ import pytest
 
 from netmarl.baselines import make_controller
 from netmarl.config import ConfigError
-from netmarl.envs import make
-from netmarl.envs.atsc.custom import green_phases, signal_neighbors
+from netmarl.envs import SCENARIOS, make
+from netmarl.envs.atsc.custom import custom_layout, green_phases, resco_files, signal_neighbors
 from netmarl.envs.atsc.grid import _netconvert_binary
 from netmarl.envs.atsc.netfile import read_net
 from netmarl.envs.atsc.signals import transition_state
+from netmarl.envs.resco import RESCO_MAPS
 from tests.helpers import EDGES, NODES, ROUTES, tiny_network
 
 
@@ -125,6 +126,26 @@ def test_a_network_without_traffic_lights_is_refused(tmp_path):
 def test_custom_needs_its_files():
     with pytest.raises(ConfigError, match="atsc_custom needs env.net_file"):
         make("atsc_custom")
+
+
+def test_the_registry_has_one_entry_per_resco_map():
+    resco_entries = {name for name, e in SCENARIOS.items()
+                     if e.family == "atsc" and "(RESCO" in e.description}
+    assert resco_entries == set(RESCO_MAPS)
+    assert SCENARIOS["atsc_cologne1"].agents == "1 intersection"
+    assert SCENARIOS["atsc_ingolstadt21"].agents == "21 intersections"
+    for name, m in RESCO_MAPS.items():
+        assert SCENARIOS[name].description == m.description and m.key == name
+
+
+@pytest.mark.skipif(importlib.util.find_spec("sumo_rl") is None,
+                    reason="the RESCO maps come with sumo-rl: pip install 'netmarl[resco]'")
+@pytest.mark.parametrize("name", list(RESCO_MAPS))
+def test_a_resco_map_has_the_traffic_lights_its_table_says(name):
+    net, routes = resco_files(name)
+    assert Path(routes).name == RESCO_MAPS[name].route_file and Path(routes).is_file()
+    layout = custom_layout(read_net(net, any_network=True), dedupe=False)
+    assert layout.n_agents == RESCO_MAPS[name].agents
 
 
 @pytest.mark.skipif(importlib.util.find_spec("sumo_rl") is None,

@@ -5,6 +5,8 @@ two modules together)."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import netmarl
@@ -84,3 +86,14 @@ def test_the_check_finds_a_cycle_through_a_lazy_import(tmp_path):
     assert graph["pkg.a"] == {"pkg.sub.b"} and graph["pkg.sub.b"] == {"pkg.sub.c"}
     assert graph["pkg.sub.c"] == {"pkg.a"} and graph["pkg.d"] == {"pkg.a"}
     assert cycles(graph) == [["pkg.a", "pkg.sub.b", "pkg.sub.c"]]
+
+
+def test_the_scenario_registry_imports_no_simulator_code():
+    """Listing the scenarios (the RESCO maps included) imports neither the ATSC package nor
+    torch: the registry names its factories as strings, imported on first use."""
+    code = ("import sys, netmarl.envs as e; assert 'atsc_cologne8' in e.SCENARIOS; "
+            "print(sorted(m for m in sys.modules if m.startswith('netmarl.envs.atsc') "
+            "or m == 'torch'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]"

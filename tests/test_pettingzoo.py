@@ -5,7 +5,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from netmarl.envs import SCENARIOS, make_parallel_env
-from netmarl.envs.atsc.custom import RESCO_MAPS
+from netmarl.envs.resco import RESCO_MAPS
 from tests.helpers import tiny_network
 
 

@@ -35,8 +35,9 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _network_sizes(name: str) -> tuple[str, str, str] | None:
     """Agents, state and action sizes of a RESCO map read from its network file, or None
     (another scenario, or sumo-rl not installed)."""
-    from netmarl.envs.atsc.custom import RESCO_MAPS, custom_layout, resco_files
+    from netmarl.envs.atsc.custom import custom_layout, resco_files
     from netmarl.envs.atsc.netfile import read_net
+    from netmarl.envs.resco import RESCO_MAPS
 
     if name not in RESCO_MAPS:
         return None

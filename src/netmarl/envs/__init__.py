@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from netmarl.envs.base import BatchedEnv, EnvSpec, EnvStateError
+from netmarl.envs.resco import RESCO_MAPS
 
 __all__ = ["make", "make_parallel_env", "env_config", "SCENARIOS", "ScenarioEntry",
            "BatchedEnv", "EnvSpec", "EnvStateError", "scenario_names", "scenario_entry",
@@ -78,21 +79,13 @@ SCENARIOS: dict[str, ScenarioEntry] = {
         simulator="SUMO", description="any SUMO network: env.net_file, env.route_files"),
 }
 
-#: the RESCO benchmark maps (sumo-rl's files, one simulated hour; netmarl[resco])
-_RESCO = {
-    "atsc_cologne1": ("1 intersection", "Cologne, one intersection (RESCO, 7:00-8:00)"),
-    "atsc_cologne3": ("3 intersections", "Cologne, three intersections (RESCO, 7:00-8:00)"),
-    "atsc_cologne8": ("8 intersections", "Cologne, eight intersections (RESCO, 7:00-8:00)"),
-    "atsc_ingolstadt1": ("1 intersection", "Ingolstadt, one intersection (RESCO, 16:00-17:00)"),
-    "atsc_ingolstadt7": ("7 intersections", "Ingolstadt corridor of seven (RESCO, 16:00-17:00)"),
-    "atsc_ingolstadt21": ("21 intersections", "Ingolstadt region of 21 (RESCO, 16:00-17:00)"),
-    "atsc_grid4x4": ("16 intersections", "synthetic 4x4 grid (RESCO)"),
-    "atsc_arterial4x4": ("16 intersections", "synthetic 4x4 arterial network (RESCO)"),
-}
+#: the RESCO benchmark maps (sumo-rl's files, one simulated hour; netmarl[resco]), one entry per
+#: map of their table
 SCENARIOS.update({name: ScenarioEntry(
-    **_ATSC, agents=agents, obs_sizes="links per signal", action_sizes="green phases per signal",
-    episode="720 x 5 s", simulator="SUMO", description=description)
-    for name, (agents, description) in _RESCO.items()})
+    **_ATSC, agents=f"{m.agents} intersection{'s' if m.agents > 1 else ''}",
+    obs_sizes="links per signal", action_sizes="green phases per signal", episode="720 x 5 s",
+    simulator="SUMO", description=m.description)
+    for name, m in RESCO_MAPS.items()})
 
 
 def scenario_names() -> list[str]:

@@ -36,7 +36,8 @@ from typing import Any
 
 from netmarl.config import build
 from netmarl.envs.atsc.config import SCENARIO_DEFAULTS, ATSCConfig
-from netmarl.envs.atsc.custom import RESCO_MAPS, resco_files
+from netmarl.envs.atsc.custom import resco_files
+from netmarl.envs.resco import RESCO_MAPS
 
 __all__ = ["make_atsc", "atsc_config", "ATSCConfig"]
 

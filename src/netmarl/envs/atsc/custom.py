@@ -19,7 +19,8 @@
   may pass their own lists (``env.neighbors: {tl: [tl, ...]}``).
 
 The RESCO benchmark maps (Ault and Sharon, NeurIPS 2021 Datasets and Benchmarks) come from the
-``sumo-rl`` package's data (``pip install 'netmarl[resco]'``), with RESCO's simulated hour.
+``sumo-rl`` package's data (``pip install 'netmarl[resco]'``), with RESCO's simulated hour
+(their table: :mod:`netmarl.envs.resco`).
 """
 
 from __future__ import annotations
@@ -27,16 +28,15 @@ from __future__ import annotations
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 
 from netmarl.envs.atsc import monaco
 from netmarl.envs.atsc.layout import Layout, _assemble
 from netmarl.envs.atsc.netfile import NetFacts
+from netmarl.envs.resco import RESCO_MAPS
 from netmarl.graph import AgentGraph
 
-__all__ = ["green_phases", "custom_layout", "signal_neighbors", "check_routes", "RescoMap",
-           "RESCO_MAPS", "resco_files"]
+__all__ = ["green_phases", "custom_layout", "signal_neighbors", "check_routes", "resco_files"]
 
 #: edges followed from one signal through unsignalled junctions when looking for neighbours
 MAX_HOPS = 6
@@ -170,34 +170,6 @@ def check_routes(route_files: tuple[str, ...], facts: NetFacts) -> None:
             first = sorted(missing)[0]
             raise ValueError(f"{path} drives on edge {first!r} (and {len(missing) - 1} more) "
                              "that the network does not have: a route file of another network?")
-
-
-@dataclass(frozen=True)
-class RescoMap:
-    """One RESCO map: its files in ``sumo-rl``'s data and the simulated hour RESCO uses."""
-
-    folder: str
-    route_file: str
-    begin_time: int
-    agents: int
-
-    @property
-    def key(self) -> str:
-        return f"atsc_{self.folder}"
-
-
-#: the RESCO maps (net and routes as sumo-rl ships them; begin time and one simulated hour as
-#: RESCO runs them)
-RESCO_MAPS: dict[str, RescoMap] = {m.key: m for m in (
-    RescoMap("cologne1", "cologne1.rou.xml", 25200, 1),
-    RescoMap("cologne3", "cologne3.rou.xml", 25200, 3),
-    RescoMap("cologne8", "cologne8.rou.xml", 25200, 8),
-    RescoMap("ingolstadt1", "ingolstadt1.rou.xml", 57600, 1),
-    RescoMap("ingolstadt7", "ingolstadt7.rou.xml", 57600, 7),
-    RescoMap("ingolstadt21", "ingolstadt21.rou.xml", 57600, 21),
-    RescoMap("grid4x4", "grid4x4_1.rou.xml", 0, 16),
-    RescoMap("arterial4x4", "arterial4x4_1.rou.xml", 0, 16),
-)}
 
 
 def resco_files(name: str) -> tuple[str, str]:
