@@ -1,5 +1,7 @@
 """Device-agnostic training and the torch CACC platoon (CUDA cases skip without a GPU)."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -106,3 +108,61 @@ def test_training_on_cuda_resumes_on_the_cpu(tmp_path):
     state = RunDir(run).load_checkpoint()
     assert state["counters"]["env_steps"] == 1600
     assert all(torch.isfinite(v).all() for v in state["policy"].values())
+
+
+TINY_RUN = ["--scenario", "cacc_catchup", "--algo", "ia2c", "--steps", "120", "--set",
+            "env.episode_seconds=6", "--set", "a2c.batch_size=30", "--set",
+            "env.done_granularity=30", "--no-progress"]
+
+
+def test_the_device_flag_offers_the_config_choices():
+    from typing import get_args
+
+    from netmarl.cli import DEVICES
+    from netmarl.runconfig import TrainConfig
+
+    assert DEVICES == get_args(TrainConfig.model_fields["device"].annotation)
+
+
+def test_device_flag_on_train_and_evaluate(tmp_path, monkeypatch):
+    from netmarl.cli import main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    run = tmp_path / "run"
+    assert main(["train", *TINY_RUN, "--device", "auto", "--run-dir", str(run)]) == 0
+    assert RunDir(run).read_config()["device"] == "auto"  # resolved at start: the CPU here
+    means = []
+    for flag in ([], ["--device", "cpu"], ["--device", "auto"]):
+        assert main(["evaluate", str(run), "--episodes", "2", *flag]) == 0
+        means.append(json.loads((run / "eval" / "summary.json").read_text())["mean_reward"])
+    assert means[0] == means[1] == means[2]
+
+
+def _listing(folder):
+    """Every file under ``folder`` with its size and modification time."""
+    return sorted((str(p), p.stat().st_size, p.stat().st_mtime_ns) for p in folder.rglob("*"))
+
+
+def test_cuda_asked_for_and_absent_is_one_line_and_writes_nothing(tmp_path, monkeypatch,
+                                                                    capsys):
+    from netmarl.cli import main
+
+    run = tmp_path / "run"
+    assert main(["train", *TINY_RUN, "--run-dir", str(run)]) == 0
+    capsys.readouterr()
+    before = _listing(run)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    for argv in (["train", *TINY_RUN, "--device", "cuda", "--run-dir", str(tmp_path / "new")],
+                 ["evaluate", str(run), "--episodes", "2", "--device", "cuda"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "torch sees no CUDA device" in err and "\n" not in err, err
+    assert not (tmp_path / "new").exists() and _listing(run) == before
+
+
+def test_device_flag_is_refused_for_a_controller(capsys):
+    from netmarl.cli import main
+
+    assert main(["evaluate", "--controller", "ovm_3", "--scenario", "cacc_catchup",
+                 "--device", "cpu"]) == 2
+    assert "--controller has none" in capsys.readouterr().err

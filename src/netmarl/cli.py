@@ -105,6 +105,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides[key] = flag
     if args.compile:
         overrides["compile"] = True
+    if args.device is not None:
+        overrides["device"] = args.device
     cfg = resolve_config(args.scenario, args.algo, overrides, preset=args.preset)
     run_dir = run_dir or default_run_dir(cfg, _plain_path("--root", args.root))
     path = train(cfg, run_dir, fresh=args.fresh, progress=not args.no_progress)
@@ -126,13 +128,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         if not args.scenario or args.run_dir:
             raise ValueError("--controller needs --scenario and no RUN_DIR")
+        if args.device is not None:
+            raise ValueError("--device places a trained run's networks; a --controller has none")
         summary = evaluate_controller(args.scenario, args.controller, args.root, seeds,
                                       num_envs=args.envs, env_overrides=_overrides(args.set))
         args.run_dir = str(Path(args.root) / args.scenario / args.controller / "seed0")
     elif not args.run_dir:
         raise ValueError("give a RUN_DIR, or --controller with --scenario")
     else:
-        summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint)
+        summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint,
+                           device=args.device or "cpu")
     extra = "".join(f", {k} {summary[k]:.2f}" for k in
                     ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
     if "sampled_mean_reward" in summary:
@@ -155,6 +160,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "scenarios": _cmd_scenarios, "algorithms": _cmd_algorithms, "train": _cmd_train,
     "evaluate": _cmd_evaluate}
+
+
+#: the choices of ``--device`` (the ``device`` key of a run config)
+DEVICES = ("cpu", "cuda", "auto")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -186,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="compile the rollout step, the update and the optimiser step "
                     "(faster at small B; about a minute of compilation first; needs a C++ "
                     "compiler)")
+    tr.add_argument("--device", choices=DEVICES,
+                    help="where the networks train: cpu, cuda or auto (a GPU if torch sees one); "
+                    "CACC with env.backend=torch runs its platoons there too (preset: cpu)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev = sub.add_parser(
         "evaluate", help="evaluate a trained run on held-out seeds",
@@ -198,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
     ev.add_argument("--envs", type=int, help="copies evaluated together")
     ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
+    ev.add_argument("--device", choices=DEVICES,
+                    help="where the trained policy acts: cpu (default), cuda or auto; CACC with "
+                    "env.backend=torch runs its platoons there too")
     ev.add_argument("--controller", help="evaluate a non-learning baseline instead of a run: "
                     "greedy, fixed_time (ATSC), ovm_0..ovm_3 (CACC constant OVM level)")
     ev.add_argument("--scenario", help="scenario of --controller")

@@ -142,7 +142,7 @@ def load_run(run_dir: Path, checkpoint: str | None = None
 
 def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
              num_envs: int | None = None, checkpoint: str | None = None,
-             record: bool = True) -> dict[str, Any]:
+             record: bool = True, device: str = "cpu") -> dict[str, Any]:
     """Evaluate the run in ``run_dir`` on ``seeds``; returns (and writes) the summary.
 
     Args:
@@ -151,9 +151,16 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
         num_envs: copies evaluated together (default: all seeds at once for CACC, 1 for ATSC).
         checkpoint: a checkpoint file (default: the newest that loads).
         record: write the per-step / per-second traffic series.
+        device: where the policy acts (``cpu``, ``cuda`` or ``auto``), a torch-native
+            simulator too; the sampling stream stays the CPU's, as in training.
+
+    Raises:
+        ConfigError: ``cuda`` without a CUDA device (one line), before anything is read.
     """
+    from netmarl.runconfig import resolve_device
     from netmarl.train import load_policy_state
 
+    where = resolve_device(device)
     run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
     platoon = scenario_entry(cfg.scenario).records == "platoon"
 
@@ -162,12 +169,13 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
                               options=cfg.protocol, seed=cfg.seed,
                               init_gain=cfg.a2c.init_gain)
         load_policy_state(policy, state["policy"], source)
-        return policy.eval()
+        return policy.to(where).eval()
 
     generator = torch.Generator().manual_seed(0)  # the reference evaluates with torch seed 0
     t0 = time.perf_counter()
     results, traffic, trips = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs,
-                                   record, generator, decision_interval=cfg.decision_interval)
+                                   record, generator, decision_interval=cfg.decision_interval,
+                                   device=where)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
             "trained_steps": trained_steps, "checkpoint": source.name,
             "decision_interval": cfg.decision_interval}
@@ -175,7 +183,7 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
         for name, how in (("sampled", {"greedy": False}), ("mixed", {"mixed": True})):
             other, _, _ = play(frozen_policy, cfg.scenario, cfg.env, seeds, num_envs, False,
                                torch.Generator().manual_seed(0),
-                               decision_interval=cfg.decision_interval, **how)
+                               decision_interval=cfg.decision_interval, device=where, **how)
             means = np.array([r.mean_reward for r in other])
             meta.update({f"{name}_mean_reward": float(means.mean()),
                          f"{name}_std_reward": float(means.std()),
@@ -186,7 +194,8 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
 
 def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],
          num_envs: int | None, record: bool, generator: torch.Generator | None = None,
-         greedy: bool | None = None, decision_interval: int = 1, mixed: bool = False
+         greedy: bool | None = None, decision_interval: int = 1, mixed: bool = False,
+         device: torch.device | None = None
          ) -> tuple[list[EpisodeResult], list[dict[str, Any]], list[dict[str, Any]]]:
     """Episodes of ``actor`` (a policy, a controller or a factory ``env -> controller``) on
     ``seeds``, chunked over ``num_envs`` copies; returns results and ATSC traffic / trip rows.
@@ -196,6 +205,7 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
     policy acts with its whole distribution as a mixed action (CACC's expected OVM gains).
     ``decision_interval``: hold every action that many control steps, as the policy was
     trained (:mod:`netmarl.envs.hold`); recorded series then have one frame per decision.
+    ``device``: where a torch-native simulator keeps its state (default: the CPU).
     """
     entry = scenario_entry(scenario)
     platoon = entry.records == "platoon"
@@ -205,7 +215,7 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
     opts = dict(env_overrides)
     if not platoon and record:
         opts["record_metrics"] = True
-    env = make(scenario, num_envs=B, mode="test", **opts)
+    env = make(scenario, num_envs=B, mode="test", device=device, **opts)
     if decision_interval > 1:
         env = HeldActions(env, decision_interval)
     results, traffic, trips = [], [], []
