@@ -124,7 +124,8 @@ def cacc_targets(tp: dict[str, Any] | None) -> list[list[str]]:
         for label, batch, line in (("B = 1", 1, 20), ("the best B", None, 200)):
             key, rate = best(tp["training"], f"cacc_catchup/{algo}/", batch)
             rows.append([f"{algo} training at {label} >= {line}x", f"{rate:,.0f} steps/s ({key})",
-                         f"{rate / 44:.{1 if batch else 0}f}x", "yes" if rate / 44 >= line else "no"])
+                         f"{rate / 44:.{1 if batch else 0}f}x",
+                         "yes" if rate / 44 >= line else "no"])
     return rows
 
 

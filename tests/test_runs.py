@@ -292,7 +292,6 @@ def test_lock_held_by_another_process_then_killed(run: RunDir) -> None:
     assert not run.locked
 
 
-
 def _reap(child: subprocess.Popen) -> None:
     """Kill ``child`` if it still runs and close its pipe (test clean-up)."""
     if child.poll() is None:

@@ -45,8 +45,6 @@ TRAIN_FIELDS = ["episode", "env_steps", "updates", "seed", "episode_steps", "tra
                 "imag_target_var", "grad_norm", "lr", "steps_per_s", "wall_s", "env_restarts"]
 
 
-
-
 def _to_tensors(value: Any) -> Any:
     """numpy arrays -> tensors, recursively (checkpoints load with ``weights_only=True``)."""
     if isinstance(value, np.ndarray):
@@ -424,8 +422,6 @@ def _is_simulator_failure(err: BaseException) -> bool:
     return isinstance(err, SimulatorError)
 
 
-
-
 class TrainingInterrupted(Exception):
     """Training stopped on SIGINT or SIGTERM after its checkpoint was written (or could not be).
 
@@ -552,8 +548,6 @@ def _refuse_orphaned_checkpoints(run: Any) -> None:
                       "to start over (deletes them)")
 
 
-
-
 def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
     """Load the newest readable checkpoint into ``trainer``; False for a new run."""
     if not run.exists:
@@ -579,8 +573,6 @@ def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
     print(f"netmarl train: resumed {run.path} from {loaded.path.name} (step "
           f"{trainer.env_steps:,}; {_budget_text(trainer)})")
     return True
-
-
 
 
 def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None,

@@ -2,12 +2,12 @@
 
 The two differ in two places (docs/algorithms.md, item 11), which matter early in training:
 
-============  ===========================================  ===========================================
-              PyTorch ``torch.optim.RMSprop``              TF1 ``tf.train.RMSPropOptimizer``
-============  ===========================================  ===========================================
-accumulator   ``v_0 = 0``                                  ``v_0 = 1``
-step          ``p -= lr * g / (sqrt(v) + eps)``            ``p -= lr * g / sqrt(v + eps)``
-============  ===========================================  ===========================================
+============  =========================================  =========================================
+              PyTorch ``torch.optim.RMSprop``            TF1 ``tf.train.RMSPropOptimizer``
+============  =========================================  =========================================
+accumulator   ``v_0 = 0``                                ``v_0 = 1``
+step          ``p -= lr * g / (sqrt(v) + eps)``          ``p -= lr * g / sqrt(v + eps)``
+============  =========================================  =========================================
 
 with ``v <- alpha * v + (1 - alpha) * g^2`` in both. Starting from zero, PyTorch's first steps are
 about ``lr / sqrt(1 - alpha)`` = 10 ``lr`` per parameter whatever the gradient's size (``alpha =

@@ -2,13 +2,14 @@
 
 Tensors are laid out agent-first, ``[N, R, F]`` (N agents, R rows = time x copies, F features), so
 each layer is a single ``torch.baddbmm`` with no transposes (docs/algorithms.md, "Shared
-machinery"), through :func:`affine`, which can defer weight gradients over time steps (:mod:`netmarl.nn.deferred`).
+machinery"), through :func:`affine`, which can defer weight gradients over time steps
+(:mod:`netmarl.nn.deferred`).
 
 Heterogeneous agents (Monaco) and absent neighbours use padding. A layer may take an
 ``in_mask [N, in]`` (and ``out_mask [N, out]``) naming each agent's real inputs (outputs): the
 weights are initialised exactly as a per-agent ``nn.Linear`` of the real size would be
-(orthogonal, gain 1 by default, zero bias; docs/algorithms.md, item 1), are zero elsewhere, and their
-gradients are masked so the padded weights stay zero: whatever sits in a padded input slot,
+(orthogonal, gain 1 by default, zero bias; docs/algorithms.md, item 1), are zero elsewhere, and
+their gradients are masked so the padded weights stay zero: whatever sits in a padded input slot,
 padding changes no result.
 
 ``allow_recompiles`` serves the optional ``torch.compile`` path of the policy and the learner.

@@ -12,9 +12,10 @@ The scope is opened by whoever spans the steps of one backward pass: the learner
 recomputed batch (eager). It is not used when training on the rollout's own graph (B >= 4):
 there every step is its own forward call with B rows, and the custom autograd nodes cost more
 than the batched weight gradient saved (measured 0.92-0.94x at B = 16 and 64, against 1.09x
-and 1.29x for NeurComm and ImagComm at B = 1 with recomputation; `benchmarks/bench.py ab --a-rev/--b-rev`,
-machine loaded). Outside a scope, under ``torch.no_grad`` and inside ``torch.compile`` (which
-traces its own backward), :func:`affine` is a plain ``torch.baddbmm``.
+and 1.29x for NeurComm and ImagComm at B = 1 with recomputation;
+`benchmarks/bench.py ab --a-rev/--b-rev`, machine loaded). Outside a scope, under
+``torch.no_grad`` and inside ``torch.compile`` (which traces its own backward), :func:`affine` is
+a plain ``torch.baddbmm``.
 """
 
 from __future__ import annotations

@@ -88,7 +88,6 @@ class Layout:
                     mask[n, a, s] = float(any(green[k] for k in links))
         return mask
 
-
     def pressure_weights(self) -> tuple[np.ndarray, np.ndarray]:
         """Max-pressure on the state entries: ``inflow [N, A_max, S_max]`` counts the green
         links of phase ``a`` that leave each entry of agent ``n``; ``outflow [N, A_max, N,
