@@ -35,8 +35,9 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
 def _network_sizes(name: str) -> tuple[str, str, str] | None:
     """Agents, state and action sizes of a RESCO map read from its network file, or None
     (another scenario, or sumo-rl not installed)."""
-    from netmarl.envs.atsc.custom import RESCO_MAPS, custom_layout, resco_files
+    from netmarl.envs.atsc.custom import custom_layout, resco_files
     from netmarl.envs.atsc.netfile import read_net
+    from netmarl.envs.resco import RESCO_MAPS
 
     if name not in RESCO_MAPS:
         return None
@@ -104,6 +105,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overrides[key] = flag
     if args.compile:
         overrides["compile"] = True
+    if args.device is not None:
+        overrides["device"] = args.device
     cfg = resolve_config(args.scenario, args.algo, overrides, preset=args.preset)
     run_dir = run_dir or default_run_dir(cfg, _plain_path("--root", args.root))
     path = train(cfg, run_dir, fresh=args.fresh, progress=not args.no_progress)
@@ -158,6 +161,8 @@ def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, o
     from netmarl.runconfig import env_overrides
 
     pairs = _overrides(args.set)
+    if args.controller and args.device is not None:
+        raise ValueError("--device places a trained run's networks; a --controller has none")
     if args.gains and args.controller != "linear":
         raise ValueError("--gains is for --controller linear")
     if args.run_dir and args.scenario:
@@ -182,7 +187,7 @@ def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, o
         parent = controller_run_dir(args.root, scenario, method, base)
     else:
         summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint,
-                           env_overrides=changes, name=args.name)
+                           env_overrides=changes, name=args.name, device=args.device or "cpu")
         parent = Path(args.run_dir)
     condition = summary.get("condition")
     folder = parent / CONDITIONS_DIR / str(condition) if condition else parent / "eval"
@@ -233,6 +238,10 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "evaluate": _cmd_evaluate, "tune-linear": _cmd_tune_linear}
 
 
+#: the choices of ``--device`` (the ``device`` key of a run config)
+DEVICES = ("cpu", "cuda", "auto")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="netmarl",
@@ -263,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="compile the rollout step, the update and the optimiser step "
                     "(faster at small B; about a minute of compilation first; needs a C++ "
                     "compiler)")
+    tr.add_argument("--device", choices=DEVICES,
+                    help="where the networks train: cpu, cuda or auto (a GPU if torch sees one); "
+                    "CACC with env.backend=torch runs its platoons there too (preset: cpu)")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev = sub.add_parser(
         "evaluate", help="evaluate a trained run on held-out seeds",
@@ -282,6 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
     ev.add_argument("--envs", type=int, help="copies evaluated together")
     ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
+    ev.add_argument("--device", choices=DEVICES,
+                    help="where the trained policy acts: cpu (default), cuda or auto; CACC with "
+                    "env.backend=torch runs its platoons there too")
     ev.add_argument("--controller", help="evaluate a non-learning baseline instead of a run: "
                     "greedy, fixed_time, max_pressure (ATSC), ovm_0..ovm_3 (CACC constant OVM "
                     "level), linear (CACC constant gains from `netmarl tune-linear`)")

@@ -4,7 +4,8 @@ Faithful to the reference ``envs/cacc_env.py`` (docs/environments.md, "CACC"):
 
 * vehicles ``i = 0..N-1`` follow an uncontrolled leader with speed profile ``v0[t]``;
 * each agent picks one of four (alpha, beta) gain pairs of an optimal-velocity-model controller
-  ("CACC: dynamics"), or the env is given the gains themselves (:func:`action_gains`); speeds are clipped to ``[0, v_max]``; headways follow a trapezoidal update;
+  ("CACC: dynamics"), or the env is given the gains themselves (:func:`action_gains`); speeds
+  are clipped to ``[0, v_max]``; headways follow a trapezoidal update;
 * reward ``-(h-h*)^2 - a (v-v*)^2 - b u^2`` plus, in training mode only, the potential-collision
   cost ``-5 min(h-10, 0)^2`` ("CACC: reward");
 * a headway below ``h_min`` freezes the platoon; every agent then gets ``-G`` per step until the
@@ -34,7 +35,7 @@ from netmarl.config import StrictModel, build
 from netmarl.envs.base import BatchedEnv, EnvSpec, check_actions, ensure_steppable, resolve_seeds
 from netmarl.graph import AgentGraph
 
-__all__ = ["CACCConfig", "CACCEnv", "cacc_config", "make_cacc", "ACTION_GAINS", "ovm_speed",
+__all__ = ["CACCConfig", "CACCEnv", "cacc_config", "ACTION_GAINS", "ovm_speed",
            "action_gains", "gain_limit", "gain_bounds"]
 
 #: (alpha, beta) of the OVM controller for actions 0..3 (docs/environments.md, "CACC: dynamics").
@@ -403,15 +404,3 @@ def cacc_config(name: str, **overrides: Any) -> CACCConfig:
         raise ValueError("'scenario' is set by the scenario name, not as an override")
     return build(CACCConfig, {"scenario": name.removeprefix("cacc_"), **overrides}, where=name)
 
-
-def make_cacc(name: str, num_envs: int = 1, mode: str = "train", autoreset: bool = True,
-              device: Any = None, **overrides: Any) -> BatchedEnv:
-    """Factory behind ``netmarl.envs.make("cacc_catchup" | "cacc_slowdown", ...)``: the numpy
-    platoons, or with ``backend=torch`` the torch ones on ``device``."""
-    cfg = cacc_config(name, **overrides)
-    if cfg.backend == "torch":
-        from netmarl.envs.cacc_torch import TorchCACCEnv
-
-        return TorchCACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset,
-                            device=device)
-    return CACCEnv(cfg, num_envs=num_envs, mode=mode, autoreset=autoreset)
