@@ -5,17 +5,17 @@ import pytest
 import torch
 
 from netmarl.algos import algorithm_names, build_policy
-from netmarl.algos.a2c import (
-    NumericalError,
+from netmarl.algos.optim import TF1RMSprop, make_optimizer
+from netmarl.config import ConfigError
+from netmarl.graph import AgentGraph
+from netmarl.learners import NumericalError
+from netmarl.learners.targets import (
     gae_advantages,
     normalize_advantages,
     nstep_returns,
     spatial_weights,
     training_rewards,
 )
-from netmarl.algos.optim import TF1RMSprop, make_optimizer
-from netmarl.config import ConfigError
-from netmarl.graph import AgentGraph
 from netmarl.runconfig import resolve_config
 from netmarl.train import Trainer
 from tests.helpers import directed_graph, spec_for
@@ -47,10 +47,10 @@ def test_spatial_weights_follow_the_distance_matrix():
     torch.testing.assert_close(shared, torch.full((2, 1, 5), 1.0))
 
 
-def _policy_and_batch(algo="neurcomm", T=6, B=2, seed=0):
+def _policy_and_batch(algo="neurcomm", T=6, B=2, seed=0, **over):
     cfg = resolve_config("cacc_catchup", algo, {"num_envs": B, "a2c.batch_size": T,
                                                  "log_test_episodes": False,
-                                                 "reuse_rollout_graph": False})
+                                                 "reuse_rollout_graph": False, **over})
     tr = Trainer(cfg)
     tr.collect()
     return tr, tr.buffer.batch(tr._bootstrap, tr._start_state)
@@ -266,9 +266,8 @@ def _two_learners(over_a, over_b, algo="neurcomm"):
 
 def test_clipped_surrogate_by_hand():
     """One agent, rho = pi / pi_old in and out of the clip range, positive and negative A."""
-    tr, batch = _policy_and_batch("ia2c", T=2, B=1)
+    tr, batch = _policy_and_batch("ia2c", T=2, B=1, learner="ppo", **{"update.clip_ratio": 0.2})
     learner = tr.learner
-    learner.config = learner.config.model_copy(update={"clip_ratio": 0.2})
     ev, _ = learner.recompute(batch)
     N = ev.log_prob.shape[0]
     # old log-probs chosen so that rho is 1.5 at row 0 and 0.5 at row 1 for every agent
@@ -284,7 +283,9 @@ def test_clipped_surrogate_by_hand():
 
 def test_single_pass_ppo_has_the_gradient_of_a2c():
     """K = 1, one minibatch: clipping (surrogate and value) leaves A2C's gradient unchanged."""
-    a2c, ppo = _two_learners({}, {"a2c.clip_ratio": 0.2, "a2c.value_clip": 0.1})
+    a2c, ppo = _two_learners({}, {"learner": "ppo", "update.clip_ratio": 0.2,
+                                  "update.value_clip": 0.1, "update.epochs": 1,
+                                  "update.gae_lambda": 1.0, "update.advantage_norm": False})
     batches = [tr.buffer.batch(tr._bootstrap, tr._start_state) for tr in (a2c, ppo)]
     returns = torch.randn_like(batches[0].values)
     adv = torch.randn_like(batches[0].values)
@@ -295,8 +296,8 @@ def test_single_pass_ppo_has_the_gradient_of_a2c():
 
 def test_epochs_and_minibatches_take_that_many_optimiser_steps():
     tr = Trainer(resolve_config("cacc_catchup", "imagcomm", {
-        "num_envs": 4, "a2c.batch_size": 5, "log_test_episodes": False, "a2c.epochs": 3,
-        "a2c.minibatches": 2, "a2c.clip_ratio": 0.2}))
+        "num_envs": 4, "a2c.batch_size": 5, "log_test_episodes": False, "learner": "ppo",
+        "update.epochs": 3, "update.minibatches": 2, "update.clip_ratio": 0.2}))
     steps = []
     original = tr.learner._optimizer_step
     tr.learner._optimizer_step = lambda: (steps.append(1), original())
@@ -306,10 +307,9 @@ def test_epochs_and_minibatches_take_that_many_optimiser_steps():
 
 
 def test_minibatch_order_repeats_for_the_same_step():
-    tr, _ = _policy_and_batch("ia2c", T=2, B=4)
-    tr.learner.config = tr.learner.config.model_copy(update={"minibatches": 2})
-    a = [x.tolist() for x in tr.learner._minibatch_copies(4, 120, 0)]
-    assert a == [x.tolist() for x in tr.learner._minibatch_copies(4, 120, 0)]
+    tr, _ = _policy_and_batch("ia2c", T=2, B=4, learner="ppo", **{"update.minibatches": 2})
+    a = [x.tolist() for x in tr.learner.minibatch_copies(4, 120, 0)]
+    assert a == [x.tolist() for x in tr.learner.minibatch_copies(4, 120, 0)]
     assert sorted(sum(a, [])) == [0, 1, 2, 3]
 
 
@@ -337,11 +337,12 @@ def test_entropy_coefficient_decays_linearly():
 
 def test_multi_pass_updates_refuse_the_rollout_graph():
     with pytest.raises(ConfigError, match="reuse_rollout_graph"):
-        resolve_config("cacc_catchup", "ia2c", {"num_envs": 4, "a2c.epochs": 2,
+        resolve_config("cacc_catchup", "ia2c", {"num_envs": 4, "learner": "ppo",
                                                  "reuse_rollout_graph": True})
     with pytest.raises(ConfigError, match="must divide num_envs"):
-        resolve_config("cacc_catchup", "ia2c", {"num_envs": 3, "a2c.minibatches": 2})
-    cfg = resolve_config("cacc_catchup", "ia2c", {"num_envs": 8, "a2c.epochs": 2})
+        resolve_config("cacc_catchup", "ia2c", {"num_envs": 3, "learner": "ppo",
+                                                 "update.minibatches": 2})
+    cfg = resolve_config("cacc_catchup", "ia2c", {"num_envs": 8, "learner": "ppo"})
     assert not cfg.reuses_rollout_graph  # the default turns itself off
 
 
@@ -472,7 +473,7 @@ def test_init_gain_scales_every_initial_weight_and_no_bias(algo):
 
 def test_init_gain_must_be_positive():
     with pytest.raises(ConfigError, match="init_gain"):
-        resolve_config("cacc_catchup", "ia2c", {"a2c.init_gain": 0})
+        resolve_config("cacc_catchup", "ia2c", {"model.init_gain": 0})
     graph = directed_graph()
     with pytest.raises(ValueError, match="init_gain"):
         build_policy("ia2c", spec_for(graph), graph, init_gain=float("nan"))

@@ -18,7 +18,7 @@ pytestmark = [
 
 def _trainer(compile_: bool, reuse: bool, rms_style: str) -> Trainer:
     # a linearly decaying rate: the compiled RMSprop step must follow it without recompiling
-    over = {"num_envs": 2, "a2c.batch_size": 5, "a2c.hidden": 16, "log_test_episodes": False,
+    over = {"num_envs": 2, "a2c.batch_size": 5, "model.hidden": 16, "log_test_episodes": False,
             "reuse_rollout_graph": reuse, "compile": compile_, "total_steps": 40,
             "a2c.lr_decay": "linear", "a2c.rms_style": rms_style}
     return Trainer(resolve_config("cacc_catchup", "imagcomm", over))

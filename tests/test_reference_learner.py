@@ -98,7 +98,7 @@ def test_one_or_two_biases_only():
     with pytest.raises(ValueError, match="1 or 2 bias vectors"):
         StackedLSTMCell(2, 3, 4, biases=3)
     with pytest.raises(ConfigError, match="lstm_biases"):
-        resolve_config("cacc_catchup", "ia2c", {"a2c.lstm_biases": 3})
+        resolve_config("cacc_catchup", "ia2c", {"model.lstm_biases": 3})
 
 
 def _state(policy, gen, B=2):
@@ -183,7 +183,7 @@ def test_double_step_resumes_exactly(tmp_path):
     episode, where it matters)."""
     cfg = resolve_config("cacc_catchup", "neurcomm", {
         "total_steps": 900, "checkpoint_every": 5, "a2c.batch_boundary": "double_step",
-        "a2c.lstm_biases": 2, "a2c.rollout_value": "second_step"})
+        "model.lstm_biases": 2, "a2c.rollout_value": "second_step"})
     train(cfg, tmp_path / "a", progress=False)
     train(cfg, tmp_path / "b", progress=False, stop_after_updates=7)
     train(cfg, tmp_path / "b", progress=False)
@@ -196,7 +196,7 @@ def test_double_step_resumes_exactly(tmp_path):
 
 @pytest.mark.parametrize("extra, message", [
     ({"reuse_rollout_graph": True}, "cannot reuse the rollout graph"),
-    ({"a2c.epochs": 2}, "one optimiser step per batch"),
+    ({"learner": "ppo"}, "one optimiser step per batch"),
 ])
 def test_double_step_refuses_what_it_cannot_reproduce(extra, message):
     with pytest.raises(ConfigError, match=message):

@@ -265,7 +265,7 @@ def test_nan_rewards_stop_with_the_loss_term_and_step_named(tmp_path, capsys, mo
 
 
 def test_inf_gradient_with_a_finite_loss_names_the_parameter():
-    from netmarl.algos.a2c import NumericalError
+    from netmarl.learners import NumericalError
 
     cfg = resolve_config("cacc_catchup", "neurcomm", {**TINY_OVERRIDES, "total_steps": 60})
     trainer = Trainer(cfg)

@@ -201,7 +201,7 @@ def test_compiled_training_on_several_threads_turns_deterministic_algorithms_on(
 
 
 def test_the_update_runs_on_update_threads_and_acting_keeps_torch_threads(restore_torch_settings):
-    from netmarl.algos.a2c import NumericalError
+    from netmarl.learners import NumericalError
     from netmarl.train import Trainer
 
     over = {"num_envs": 1, "torch_threads": 1, "update_threads": 2, "a2c.batch_size": 5,

@@ -113,13 +113,13 @@ def load_run(run_dir: Path, checkpoint: str | None = None
              ) -> tuple[Any, Any, int, dict[str, Any], Path]:
     """Run folder, config, trained steps, checkpoint state and the checkpoint's path (the
     newest checkpoint that loads unless ``checkpoint`` names one)."""
-    from netmarl.runconfig import TrainConfig
+    from netmarl.runconfig import TrainConfig, upgrade_saved
     from netmarl.runs import CheckpointError, RunDir
 
     run = RunDir(run_dir)
     if not run.config_path.is_file():
         raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
-    cfg = build(TrainConfig, run.read_config(), where=str(run.config_path))
+    cfg = build(TrainConfig, upgrade_saved(run.read_config()), where=str(run.config_path))
     if checkpoint is not None:
         state, source = run.load_checkpoint(checkpoint), Path(checkpoint)
     else:

@@ -16,16 +16,17 @@ from typing import Any, Literal
 import torch
 from pydantic import Field, model_validator
 
-from netmarl.algos import algorithm_names, build_policy
-from netmarl.algos.a2c import A2CConfig
+from netmarl.algos import ModelConfig, algorithm_names, build_policy
 from netmarl.algos.policy import NetworkedPolicy
 from netmarl.config import ConfigError, StrictModel, build
 from netmarl.envs import env_config, make, scenario_names
 from netmarl.envs.hold import HeldActions
+from netmarl.learners import A2CConfig, UpdateRule, update_rule_class, update_rule_names
 from netmarl.presets import PAPER, load_preset
 
 __all__ = ["TrainConfig", "RESUMABLE_KEYS", "resolve_config", "resolve_device", "make_env",
-           "make_policy", "default_run_dir", "saved_config"]
+           "make_policy", "make_learner", "default_run_dir", "saved_config", "upgrade_saved",
+           "MOVED_KEYS"]
 
 #: config keys a resumed run may change: the budget, fault tolerance, and settings that change
 #: neither the training data nor its random streams (test-episode logging, compilation)
@@ -43,7 +44,12 @@ class TrainConfig(StrictModel):
     total_steps: int = Field(1_000_000, ge=1, description="control steps to train for")
     num_envs: int = Field(1, ge=1, description="B env copies stepped together")
     env: dict[str, Any] = Field(default_factory=dict, description="scenario config overrides")
+    model: ModelConfig = Field(default_factory=ModelConfig)
+    learner: str = Field("a2c", description="the update rule (netmarl.learners): a2c (the "
+                         "paper's) or ppo")
     a2c: A2CConfig = Field(default_factory=A2CConfig)
+    update: dict[str, Any] = Field(default_factory=dict, description="the update rule's own "
+                                   "settings (ppo: gae_lambda, epochs, minibatches, ...)")
     protocol: dict[str, Any] = Field(default_factory=dict, description="protocol options")
     log_test_episodes: bool = Field(False, description="greedy test episode per train episode")
     checkpoint_every: int = Field(100, ge=1, description="updates between checkpoints")
@@ -76,6 +82,20 @@ class TrainConfig(StrictModel):
         "compiler): faster per step at small B, about a minute of compilation at start; "
         "results equal eager up to float rounding")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _write_out_update(cls, data: Any) -> Any:
+        """The ``update:`` section with every setting of the learner written out (as ``a2c:``
+        is), so that run folders compare whole sections."""
+        if not isinstance(data, Mapping) or data.get("learner", "a2c") not in update_rule_names():
+            return data  # the checks below name what is wrong
+        rule = update_rule_class(data.get("learner", "a2c"))
+        update = data.get("update") or {}
+        if not isinstance(update, Mapping) or (update and not rule.Options.model_fields):
+            return data
+        return {**data, "update": build(rule.Options, update, where="update").model_dump(
+            mode="json")}
+
     @model_validator(mode="after")
     def _check(self) -> TrainConfig:
         if self.scenario not in scenario_names():
@@ -84,26 +104,43 @@ class TrainConfig(StrictModel):
         if self.algo not in algorithm_names():
             raise ValueError(f"unknown algorithm {self.algo!r}; valid: "
                              f"{', '.join(algorithm_names())}")
-        if self.num_envs % self.a2c.minibatches:
-            raise ValueError(f"a2c.minibatches={self.a2c.minibatches} must divide num_envs="
-                             f"{self.num_envs} (a minibatch is a group of env copies)")
-        if self.reuse_rollout_graph and not self.a2c.single_pass:
+        if self.learner not in update_rule_names():
+            raise ValueError(f"unknown learner {self.learner!r}; valid: "
+                             f"{', '.join(update_rule_names())}")
+        rule, options = self.update_rule, self.update_options
+        rule.check_run(options, self.num_envs)
+        single = rule.steps_per_batch(options) == 1
+        if self.reuse_rollout_graph and not single:
             raise ValueError("reuse_rollout_graph=true needs one optimiser step per batch "
-                             "(a2c.epochs=1, a2c.minibatches=1)")
+                             f"(learner={self.learner} takes {rule.steps_per_batch(options)})")
         if self.a2c.batch_boundary == "double_step":
-            if not self.a2c.single_pass:
+            if not single:
                 raise ValueError("a2c.batch_boundary=double_step needs one optimiser step per "
-                                 "batch (a2c.epochs=1, a2c.minibatches=1)")
+                                 f"batch (learner={self.learner} takes "
+                                 f"{rule.steps_per_batch(options)})")
             if self.reuse_rollout_graph:
                 raise ValueError("a2c.batch_boundary=double_step recomputes every batch from "
                                  "the last update's state; it cannot reuse the rollout graph")
         return self
 
     @property
+    def update_rule(self) -> type[UpdateRule]:
+        return update_rule_class(self.learner)
+
+    @property
+    def update_options(self) -> StrictModel:
+        """The ``update:`` section validated by the learner's own ``Options``."""
+        if self.update and not self.update_rule.Options.model_fields:
+            raise ValueError(f"learner={self.learner} has no settings of its own (got update."
+                             f"{next(iter(self.update))}); update.* keys are PPO's: set "
+                             "learner=ppo")
+        return build(self.update_rule.Options, self.update, where=f"update ({self.learner})")
+
+    @property
     def reuses_rollout_graph(self) -> bool:
         if self.reuse_rollout_graph is None:
-            return (self.num_envs >= 4 and self.a2c.single_pass
-                    and self.a2c.batch_boundary == "single_step")
+            return (self.num_envs >= 4 and self.a2c.batch_boundary == "single_step"
+                    and self.update_rule.steps_per_batch(self.update_options) == 1)
         return self.reuse_rollout_graph
 
     @property
@@ -111,6 +148,44 @@ class TrainConfig(StrictModel):
         """Training seeds ``100000 (seed + 1) + k``: disjoint from evaluation seeds 2000-2490."""
         return (self.episode_seed_start if self.episode_seed_start is not None
                 else 100_000 * (self.seed + 1))
+
+
+#: keys that moved to another section, old spelling -> new (refused with this hint; a run
+#: folder written with the old ones is read by :func:`upgrade_saved`)
+MOVED_KEYS = {
+    **{f"a2c.{k}": f"model.{k}" for k in ("hidden", "init_gain", "lstm_biases")},
+    **{f"a2c.{k}": f"update.{k} with learner=ppo" for k in (
+        "gae_lambda", "epochs", "minibatches", "clip_ratio", "value_clip", "advantage_norm")},
+}
+
+#: what the update-rule keys of the ``a2c:`` section meant when they were there: A2C
+_OLD_A2C_UPDATE = {"gae_lambda": 1.0, "epochs": 1, "minibatches": 1, "clip_ratio": 0.0,
+                   "value_clip": 0.0, "advantage_norm": False}
+
+
+def upgrade_saved(raw: Mapping[str, Any]) -> dict[str, Any]:
+    """A config read from a run folder, with keys of :data:`MOVED_KEYS` in their new places.
+
+    The network's settings go to ``model:``; the update-rule keys of ``a2c:`` become
+    ``learner: ppo`` with all six in ``update:`` when any departs from A2C, and are dropped
+    when none does (they meant A2C's update), so an older run resumes and evaluates as it
+    trained.
+    """
+    data = dict(raw)
+    a2c = dict(data.get("a2c") or {})
+    model = dict(data.get("model") or {})
+    for key in ("hidden", "init_gain", "lstm_biases"):
+        if key in a2c:
+            model.setdefault(key, a2c.pop(key))
+    old = {k: a2c.pop(k) for k in list(a2c) if k in _OLD_A2C_UPDATE}
+    if any(old[k] != _OLD_A2C_UPDATE[k] for k in old):
+        data.setdefault("learner", "ppo")
+        data.setdefault("update", {**_OLD_A2C_UPDATE, **old})
+    if "a2c" in data:
+        data["a2c"] = a2c
+    if model:
+        data["model"] = model
+    return data
 
 
 def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
@@ -134,6 +209,8 @@ def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None
         raise ConfigError("'preset' names where the settings came from; choose it with "
                           "--preset (resolve_config(..., preset=...)), not as an override")
     for key, value in (overrides or {}).items():
+        if key in MOVED_KEYS:
+            raise ConfigError(f"--set {key}: this key is now {MOVED_KEYS[key]}")
         _set_dotted(data, key, value)
     cfg = build(TrainConfig, data, where="train config")
     # validate the nested free-form sections now, before any simulator starts
@@ -189,10 +266,17 @@ def make_env(config: TrainConfig, num_envs: int, mode: str,
 def make_policy(config: TrainConfig, env: Any) -> NetworkedPolicy:
     """The run's networked actor-critic for ``env``'s spec and graph, on the CPU (training and
     evaluation build it here, so a checkpoint always meets the structure it was written from)."""
-    a2c = config.a2c
-    return build_policy(config.algo, env.spec, env.graph, hidden=a2c.hidden,
-                        options=config.protocol, seed=config.seed, init_gain=a2c.init_gain,
-                        lstm_biases=a2c.lstm_biases, rollout_value=a2c.rollout_value)
+    model = config.model
+    return build_policy(config.algo, env.spec, env.graph, hidden=model.hidden,
+                        options=config.protocol, seed=config.seed, init_gain=model.init_gain,
+                        lstm_biases=model.lstm_biases, rollout_value=config.a2c.rollout_value)
+
+
+def make_learner(config: TrainConfig, policy: NetworkedPolicy, env: Any) -> UpdateRule:
+    """The run's update rule (``learner``, with its ``update:`` options) for ``policy``."""
+    return config.update_rule(policy, config.a2c, env.graph.distances, config.total_steps,
+                              seed=config.seed, steps_per_decision=config.decision_interval,
+                              options=config.update_options)
 
 
 #: env keys naming folders the environment writes into (ATSC network cache, SUMO temp files)
@@ -221,9 +305,10 @@ def default_run_dir(config: TrainConfig, root: str | Path = "runs") -> Path:
 
 
 def saved_config(run: Any) -> dict[str, Any]:
-    """A run folder's config read with the current schema: keys added to :class:`TrainConfig`
-    since the run was written take their defaults, so an older run still resumes."""
-    raw = run.read_config()
+    """A run folder's config read with the current schema: moved keys in their new places
+    (:func:`upgrade_saved`) and keys added to :class:`TrainConfig` since the run was written
+    at their defaults, so an older run still resumes."""
+    raw = upgrade_saved(run.read_config())
     try:
         return TrainConfig.model_validate(raw).model_dump(mode="json")
     except ValueError:  # not valid any more: compare as written, the check names the keys

@@ -1,6 +1,6 @@
 """Training: the rollout/update loop of one run, its logs, checkpoints, resume and stops.
 
-One :class:`Trainer` owns one run: ``B`` env copies, the networked policy, the A2C learner, the
+One :class:`Trainer` owns one run: ``B`` env copies, the networked policy, the update rule, the
 run folder. Its loop (docs/algorithms.md, "Training loop") is: collect ``T_B`` control steps
 from every copy, one update, log the episodes that ended, checkpoint every ``checkpoint_every``
 updates.
@@ -21,15 +21,16 @@ from typing import Any
 import numpy as np
 import torch
 
-from netmarl.algos.a2c import A2CLearner, RolloutBuffer
 from netmarl.algos.policy import Evaluated, State
 from netmarl.envs.base import SimulatorError
+from netmarl.learners import RolloutBuffer
 from netmarl.rollout import run_episodes, uniform_fingerprints
 from netmarl.runconfig import (
     RESUMABLE_KEYS,
     TrainConfig,
     default_run_dir,
     make_env,
+    make_learner,
     make_policy,
     resolve_device,
     saved_config,
@@ -165,9 +166,7 @@ class Trainer:
         self.env = make_env(cfg, B, "train", self.device)
         spec = self.env.spec
         self.policy = make_policy(cfg, self.env).to(self.device)
-        self.learner = A2CLearner(self.policy, cfg.a2c, self.env.graph.distances,
-                                  cfg.total_steps, seed=cfg.seed,
-                                  steps_per_decision=cfg.decision_interval)
+        self.learner = make_learner(cfg, self.policy, self.env)
         if cfg.compile:
             self.policy.enable_compile()
             self.learner.enable_compile()

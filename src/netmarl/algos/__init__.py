@@ -1,4 +1,4 @@
-"""Algorithms: one communication protocol per file on one shared A2C machinery.
+"""Algorithms: one communication protocol per file on shared actor-critic machinery.
 
 Example:
     >>> from netmarl.envs import make
@@ -13,17 +13,18 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal
 
 import torch
+from pydantic import Field
 
 from netmarl.algos.base import CommProtocol, ProtocolContext
 from netmarl.algos.policy import NetworkedPolicy
-from netmarl.config import build
+from netmarl.config import StrictModel, build
 from netmarl.envs.base import EnvSpec
 from netmarl.graph import AgentGraph
 
-__all__ = ["ALGORITHMS", "protocol_class", "build_policy", "algorithm_names"]
+__all__ = ["ALGORITHMS", "ModelConfig", "protocol_class", "build_policy", "algorithm_names"]
 
 #: algorithm key -> "module:class" of its protocol (imported on first use)
 ALGORITHMS: dict[str, str] = {
@@ -36,6 +37,20 @@ ALGORITHMS: dict[str, str] = {
     "imagcomm": "netmarl.algos.imagcomm:ImagComm",
     "neurcomm_2hop": "netmarl.algos.neurcomm_2hop:NeurComm2Hop",
 }
+
+
+class ModelConfig(StrictModel):
+    """The network's settings, shared by every protocol (the run config's ``model:``
+    section)."""
+
+    hidden: int = Field(64, ge=1, description="width of every layer and of the LSTM")
+    init_gain: float = Field(1.0, gt=0, allow_inf_nan=False, description="scale of the "
+                             "orthogonal initial weights (1: the reference's PyTorch branch; "
+                             "1.414...: its TensorFlow master)")
+    lstm_biases: Literal[1, 2] = Field(
+        1, description="bias vectors of each LSTM cell: 1, or 2 as the reference's nn.LSTMCell "
+        "(the same forward pass; RMSprop moves the gates' bias twice as far and the clip's "
+        "norm counts its gradient twice)")
 
 
 def algorithm_names() -> list[str]:

@@ -11,7 +11,7 @@ A protocol decides only what enters each agent's LSTM cell (docs/algorithms.md, 
 
 The two parts are concatenated (``combine = "concat"``) or added (``"sum"``) into the LSTM input.
 The trainer, buffer, losses, heads and optimiser are shared (:mod:`netmarl.algos.policy`,
-:mod:`netmarl.algos.a2c`).
+:mod:`netmarl.learners`).
 
 Layout: agent-first, ``[N, R, F]`` with ``R = T * B`` rows for ``encode`` and ``R = B`` for
 ``message``; ``D`` is the largest neighbour count of the communication graph.
@@ -224,7 +224,7 @@ class CommProtocol(nn.Module):
 
         Args:
             aux: per-step auxiliary outputs of :meth:`message`, stacked over time ``[T, ...]``.
-            batch: the rollout batch (:class:`netmarl.algos.a2c.Batch`).
+            batch: the rollout batch (:class:`netmarl.learners.Batch`).
         """
         return torch.zeros((), device=self.ctx.device), {}
 

@@ -14,7 +14,8 @@ defaults:
     max_grad_norm: 40.0
     value_coef: 0.5
     entropy_coef: 0.01
-    hidden: 64
+  model:
+    hidden: 64                # width of every layer and of the LSTM
 algos:
   ia2c:     {a2c: {reward_norm: 100, coop_gamma: 0.9}}
   ia2c_fp:  {a2c: {reward_norm: 100, coop_gamma: 0.9}}

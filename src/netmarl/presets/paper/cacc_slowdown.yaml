@@ -13,7 +13,8 @@ defaults:
     max_grad_norm: 40.0       # joint L2 clip over all agents
     value_coef: 0.5           # critic lr 2.5e-4 = 5e-4 x 0.5 (docs/algorithms.md, "Paper presets")
     entropy_coef: 0.05
-    hidden: 64
+  model:
+    hidden: 64                # width of every layer and of the LSTM
 algos:
   ia2c:     {a2c: {reward_norm: 800, coop_gamma: 0.8}}
   ia2c_fp:  {a2c: {reward_norm: 800, coop_gamma: 0.9}}
