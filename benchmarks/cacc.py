@@ -48,8 +48,9 @@ class Case:
         """The case's training overrides beyond the batch size."""
         out: dict[str, Any] = {"compile": True} if self.compiled else {}
         if self.ppo:  # the tuned update (4 epochs, 2 minibatches where B allows) at T_B = 60
-            out |= {"a2c.epochs": 4, "a2c.minibatches": 2 if self.B % 2 == 0 else 1,
-                    "a2c.clip_ratio": 0.2, "a2c.gae_lambda": 0.95, "a2c.advantage_norm": True}
+            out |= {"learner": "ppo", "update.epochs": 4,
+                    "update.minibatches": 2 if self.B % 2 == 0 else 1, "update.clip_ratio": 0.2,
+                    "update.gae_lambda": 0.95, "update.advantage_norm": True}
         return out | ({"torch_threads": self.threads} if self.threads > 1 else {})
 
     def iterations(self, updates: int) -> int:

@@ -35,7 +35,7 @@ def sampled_mean_reward(run_dir: Path) -> tuple[float, int]:
     run, cfg, _, state, source = load_run(run_dir)
 
     def frozen_policy(env):
-        policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.a2c.hidden,
+        policy = build_policy(cfg.algo, env.spec, env.graph, hidden=cfg.model.hidden,
                               options=cfg.protocol, seed=cfg.seed)
         load_policy_state(policy, state["policy"], source)
         return policy.eval()

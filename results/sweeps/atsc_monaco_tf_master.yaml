@@ -10,7 +10,7 @@ scenarios: [atsc_monaco]
 algos: [neurcomm]
 seeds: [0]
 steps: 1000000
-overrides: {compile: true, a2c.coop_gamma: 0.9, a2c.rms_style: tf1, a2c.init_gain: 1.41421356,
+overrides: {compile: true, a2c.coop_gamma: 0.9, a2c.rms_style: tf1, model.init_gain: 1.41421356,
             a2c.value_coef: 0.25}
 eval_episodes: 50
 workers: 1

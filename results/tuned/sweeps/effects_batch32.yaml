@@ -7,4 +7,4 @@ steps: 200000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
 workers: 2
-grid: {num_envs: [32], a2c.minibatches: [4]}
+grid: {num_envs: [32], update.minibatches: [4]}

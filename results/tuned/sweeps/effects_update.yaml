@@ -7,4 +7,4 @@ steps: 200000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
 workers: 2
-grid: {a2c.epochs: [1], a2c.minibatches: [1], a2c.clip_ratio: [0.0], a2c.gae_lambda: [1.0]}
+grid: {update.epochs: [1], update.minibatches: [1], update.clip_ratio: [0.0], update.gae_lambda: [1.0]}

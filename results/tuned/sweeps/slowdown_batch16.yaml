@@ -9,4 +9,4 @@ steps: 500000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
 workers: 1
-grid: {num_envs: [16], a2c.minibatches: [4]}
+grid: {num_envs: [16], update.minibatches: [4]}

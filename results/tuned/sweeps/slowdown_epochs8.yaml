@@ -8,4 +8,4 @@ steps: 500000
 preset: tuned
 eval_seeds: "5000:5500:10"    # validation episodes, disjoint from the evaluation and training seeds
 workers: 1
-grid: {a2c.epochs: [8]}
+grid: {update.epochs: [8]}
