@@ -163,7 +163,7 @@ def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, o
     pairs = _overrides(args.set)
     if args.controller and args.device is not None:
         raise ValueError("--device places a trained run's networks; a --controller has none")
-    if args.gains and args.controller != "linear":
+    if args.gains and not args.controller:
         raise ValueError("--gains is for --controller linear")
     if args.run_dir and args.scenario:
         raise ValueError("give a RUN_DIR or --scenario, not both (a run knows its scenario)")
