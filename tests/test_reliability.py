@@ -418,6 +418,144 @@ def test_unwritable_run_folder(tmp_path, capsys):
     assert_one_line_error(code, err, "cannot create run folder", "Not a directory")
 
 
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """A tiny trained run with an evaluation of 2 episodes, shared by the bad-value tests."""
+    path = tiny_run(tmp_path_factory.mktemp("trained"), steps=60)
+    assert main(["evaluate", str(path), "--episodes", "2"]) == 0
+    return path
+
+
+@pytest.mark.parametrize("value", ["env.episode_seconds=inf", "env.episode_seconds=nan",
+                                   "env.speed_max=-inf", "a2c.lr=inf", "model.init_gain=nan"])
+def test_non_finite_values_are_refused_before_anything_starts(value, tmp_path, capsys):
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60",
+                           "--run-dir", str(tmp_path / "r"), "--set", value)
+    assert_one_line_error(code, err, value.split("=")[0].split(".")[-1], "finite number")
+    assert not (tmp_path / "r").exists()
+
+
+def test_an_episode_too_long_for_a_float_is_one_line(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60",
+                           "--run-dir", str(tmp_path / "r"), "--set", "env.episode_seconds=1e308")
+    assert_one_line_error(code, err, "episode_seconds / control_interval", "float's range")
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["train", *TINY, "--envs", "10000000"], "num_envs=10000000 platoons of 8 vehicles"),
+    (["train", *TINY, "--set", "env.episode_seconds=1e12"], "over 10,000,000,000,000 steps"),
+    (["train", *TINY, "--envs", "1000000", "--set", "env.backend=torch"], "num_envs=1000000"),
+    (["train", "--scenario", "atsc_grid", "--algo", "ia2c", "--envs", "10000000",
+      "--no-progress"], "num_envs=10000000 SUMO copies"),
+])
+def test_sizes_that_cannot_fit_in_memory_are_refused_before_a_run_folder(args, needle, tmp_path,
+                                                                          capsys, monkeypatch):
+    monkeypatch.setattr("netmarl.config.memory_limit", lambda device=None: 2**30)
+    code, _, err = run_cli(capsys, *args, "--steps", "60", "--run-dir", str(tmp_path / "r"))
+    assert_one_line_error(code, err, needle, "more than the 1.0 GiB of memory")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_sweep_refuses_a_point_that_cannot_fit_before_it_starts(tmp_path, capsys,
+                                                                   monkeypatch):
+    monkeypatch.setattr("netmarl.config.memory_limit", lambda device=None: 2**30)
+    code, _, err = run_cli(capsys, "sweep", "--root", str(tmp_path / "runs"), "--scenarios",
+                           "cacc_catchup", "--algos", "ia2c", "--steps", "60",
+                           "--set", "num_envs=10000000", "--no-progress")
+    assert_one_line_error(code, err, "sweep point cacc_catchup/ia2c/seed0", "num_envs=10000000")
+    assert not (tmp_path / "runs").exists()
+
+
+def test_evaluate_refuses_sizes_that_cannot_fit_and_keeps_its_evaluation(trained, capsys,
+                                                                         monkeypatch):
+    before = (trained / "eval" / "summary.json").read_bytes()
+    monkeypatch.setattr("netmarl.config.memory_limit", lambda device=None: 2**30)
+    for args, needle in ((["--envs", "10000000"], "num_envs=10000000 platoons"),
+                         (["--set", "env.episode_seconds=1e12"], "10,000,000,000,000 steps")):
+        code, _, err = run_cli(capsys, "evaluate", str(trained), "--episodes", "2", *args)
+        assert_one_line_error(code, err, needle, "GiB")
+    assert (trained / "eval" / "summary.json").read_bytes() == before
+    assert not (trained / "conditions").exists()
+
+
+def test_check_memory_compares_with_the_limit_and_names_the_size(monkeypatch):
+    from netmarl.config import check_memory
+
+    monkeypatch.setattr("netmarl.config.memory_limit", lambda device=None: 2**30)
+    check_memory(2**30, "exactly the limit")
+    with pytest.raises(ConfigError, match=r"^three arrays: needs 3\.0 GiB, more than the 1\.0 "
+                       r"GiB of memory this machine has$"):
+        check_memory(3 * 2**30, "three arrays")
+
+
+def test_a_rollout_buffer_too_large_for_memory_is_refused_before_allocating():
+    from netmarl.learners.batch import RolloutBuffer
+
+    # 10^12 step-copies of 8 agents: some 10^14 bytes, beyond any machine's memory
+    with pytest.raises(ConfigError, match="a rollout batch of 1000000 steps x num_envs=1000000"):
+        RolloutBuffer(10**6, 10**6, 8, 5, 4)
+
+
+@pytest.mark.parametrize("envs", ["0", "-5"])
+def test_zero_or_negative_env_copies_are_refused(envs, trained, tmp_path, capsys):
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60",
+                           "--run-dir", str(tmp_path / "r"), "--envs", envs)
+    assert_one_line_error(code, err, f"num_envs={envs}")
+    code, _, err = run_cli(capsys, "evaluate", str(trained), "--envs", envs)
+    assert_one_line_error(code, err, f"--envs must be >= 1, got {envs}")
+    code, _, err = run_cli(capsys, "evaluate", "--controller", "greedy", "--scenario",
+                           "cacc_catchup", "--root", str(tmp_path / "runs"), "--envs", envs)
+    assert_one_line_error(code, err, f"--envs must be >= 1, got {envs}")
+    assert not (tmp_path / "r").exists() and not (tmp_path / "runs").exists()
+
+
+#: bad evaluation seeds and the words of their one-line refusal
+BAD_SEEDS = [("99999999999999999999:1e20", "expected START:STOP[:STEP]"),
+             ("99999999999999999999:100000000000000000001",
+              "seed 99999999999999999999 is outside 0..2,147,483,647"),
+             ("0:100000000000000000000", "one evaluation plays at most 100,000"),
+             ("5,5,6", "lists seed 5 more than once"),
+             ("5:5", "gives no seeds"),
+             ("3,-1", "seed -1 is outside")]
+
+
+@pytest.mark.parametrize("seeds, needle", BAD_SEEDS)
+def test_bad_evaluation_seeds_are_one_line_for_evaluate_and_sweep(seeds, needle, trained,
+                                                                  tmp_path, capsys):
+    before = (trained / "eval" / "summary.json").read_bytes()
+    code, _, err = run_cli(capsys, "evaluate", str(trained), "--seeds", seeds)
+    assert_one_line_error(code, err, f"--seeds {seeds!r}", needle)
+    assert (trained / "eval" / "summary.json").read_bytes() == before
+    code, _, err = run_cli(capsys, "sweep", "--root", str(tmp_path / "runs"), "--scenarios",
+                           "cacc_catchup", "--algos", "ia2c", "--steps", "60",
+                           "--eval-seeds", seeds, "--no-progress")
+    assert_one_line_error(code, err, f"sweep: eval_seeds {seeds!r}", needle)
+    assert not (tmp_path / "runs").exists()
+
+
+def test_duplicate_seeds_are_refused_by_the_python_api_too(trained):
+    from netmarl.evaluate import check_seeds, evaluate
+
+    assert check_seeds(range(2000, 2030, 10)) == [2000, 2010, 2020]
+    with pytest.raises(ValueError, match="lists seed 2000 more than once"):
+        evaluate(trained, [2000, 2010, 2000])
+    with pytest.raises(ValueError, match="one evaluation plays at most 100,000"):
+        check_seeds(range(200_000))
+
+
+def test_too_many_episodes_and_too_large_training_seeds_are_one_line(trained, tmp_path, capsys):
+    code, _, err = run_cli(capsys, "evaluate", str(trained), "--episodes", "10000000")
+    assert_one_line_error(code, err, "--episodes 10000000 gives 10,000,000 episodes")
+    code, _, err = run_cli(capsys, "train", *TINY, "--steps", "60",
+                           "--run-dir", str(tmp_path / "r"), "--seed", "99999999999999999999")
+    assert_one_line_error(code, err, "seed=99999999999999999999", "largest episode seed")
+    code, _, err = run_cli(capsys, "sweep", "--root", str(tmp_path / "runs"), "--scenarios",
+                           "cacc_catchup", "--algos", "ia2c", "--steps", "60",
+                           "--seeds", "99999999999999999999:1e20", "--no-progress")
+    assert_one_line_error(code, err, "--seeds '99999999999999999999:1e20'")
+    assert not (tmp_path / "r").exists() and not (tmp_path / "runs").exists()
+
+
 # ---------------------------------------------------------------------------------------------
 # 4. safe files: nothing executes code from a file it reads; no ``..`` escapes
 # ---------------------------------------------------------------------------------------------

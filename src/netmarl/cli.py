@@ -115,14 +115,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from netmarl.evaluate import DEFAULT_SEEDS, parse_seeds
+    from netmarl.evaluate import DEFAULT_SEEDS, check_seeds, parse_seeds
 
     seeds = parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
     if args.episodes is not None:
         if args.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-        seeds = seeds[: args.episodes] if args.seeds else [2000 + 10 * k
-                                                            for k in range(args.episodes)]
+        seeds = seeds[: args.episodes] if args.seeds else check_seeds(
+            range(2000, 2000 + 10 * args.episodes, 10), f"--episodes {args.episodes}")
+    if args.envs is not None and args.envs < 1:
+        raise ValueError(f"--envs must be >= 1, got {args.envs}")
     summary, folder = _evaluation(args, seeds)
     extra = "".join(f", {k} {summary[k]:.2f}" for k in
                     ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
@@ -291,7 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "--controller, the controller is evaluated under this run's settings (the "
                     "way to a controller on an atsc_custom network)")
     ev.add_argument("--episodes", type=int, help="number of episodes (default 50)")
-    ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list (default 2000:2500:10)")
+    ev.add_argument("--seeds", help="START:STOP[:STEP] or a comma list of distinct seeds in "
+                    "0..2147483647 (default 2000:2500:10)")
     ev.add_argument("--envs", type=int, help="copies evaluated together")
     ev.add_argument("--checkpoint", help="checkpoint file (default: the newest)")
     ev.add_argument("--device", choices=DEVICES,

@@ -1,18 +1,23 @@
 """Typed configuration helpers shared by environments, algorithms and the trainer.
 
-Every config is a pydantic model with ``extra="forbid"``: a mistyped key or an out-of-range value
-becomes one ``ConfigError`` line that names the key, instead of a traceback deep in training.
+Every config is a pydantic model with ``extra="forbid"``: a mistyped key, an out-of-range or
+non-finite value becomes one ``ConfigError`` line that names the key, instead of a traceback deep
+in training. :func:`check_memory` refuses an array size the machine cannot hold before it is
+allocated.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-__all__ = ["ConfigError", "StrictModel", "build", "parse_value", "load_yaml"]
+__all__ = ["ConfigError", "StrictModel", "build", "parse_value", "load_yaml", "check_memory",
+           "memory_limit"]
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -22,9 +27,11 @@ class ConfigError(ValueError):
 
 
 class StrictModel(BaseModel):
-    """Base of every netmarl config: unknown keys are errors, instances are immutable."""
+    """Base of every netmarl config: unknown keys and non-finite floats (``inf``, ``nan``) are
+    errors, instances are immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True,
+                              allow_inf_nan=False)
 
 
 def _format(err: ValidationError, where: str) -> str:
@@ -83,3 +90,41 @@ def load_yaml(path: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data
+
+
+def memory_limit(device: Any = None) -> int:
+    """Bytes of memory arrays on ``device`` can use at most: a CUDA device's total memory, else
+    the host's physical memory (or the cgroup's ``memory.max``, if lower)."""
+    if device is not None and getattr(device, "type", str(device).split(":")[0]) == "cuda":
+        import torch
+
+        return int(torch.cuda.get_device_properties(device).total_memory)
+    limit = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    try:
+        cgroup = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+    except OSError:
+        cgroup = "max"
+    return min(limit, int(cgroup)) if cgroup.isdigit() else limit
+
+
+def _gib(nbytes: float) -> str:
+    return f"{nbytes / 2**30:,.1f} GiB"
+
+
+def check_memory(nbytes: int, what: str, device: Any = None) -> None:
+    """Refuse, before allocating, arrays of ``nbytes`` in all that exceed :func:`memory_limit`.
+
+    Args:
+        nbytes: the bytes the arrays would take.
+        what: the size and the arrays, for the message (``"num_envs=10000000 platoons of 600
+            steps (state [B, T+1] and [B, N] float64)"``).
+        device: where they would live (None: host memory).
+
+    Raises:
+        ConfigError: naming ``what``, the bytes needed and the bytes there are.
+    """
+    limit = memory_limit(device)
+    if nbytes > limit:
+        where = "this GPU" if device is not None and "cuda" in str(device) else "this machine"
+        raise ConfigError(f"{what}: needs {_gib(nbytes)}, more than the {_gib(limit)} of "
+                          f"memory {where} has")

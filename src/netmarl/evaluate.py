@@ -32,6 +32,7 @@ import platform
 import re
 import sys
 import time
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,16 +41,20 @@ import numpy as np
 import torch
 
 import netmarl
-from netmarl.config import build
+from netmarl.config import build, check_memory
 from netmarl.envs import env_config, make, scenario_entry, scenario_family
+from netmarl.envs.base import MAX_SEED
 from netmarl.envs.hold import HeldActions
 from netmarl.rollout import EpisodeResult, run_episodes
 
-__all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows", "check_evaluation",
-           "read_evaluation", "EvaluationError", "CONDITIONS_DIR", "condition_name",
-           "condition_dir", "check_same_spaces", "read_run_config"]
+__all__ = ["evaluate", "parse_seeds", "check_seeds", "DEFAULT_SEEDS", "MAX_EPISODES",
+           "write_rows", "check_evaluation", "read_evaluation", "EvaluationError",
+           "CONDITIONS_DIR", "condition_name", "condition_dir", "check_same_spaces",
+           "read_run_config"]
 
 DEFAULT_SEEDS = tuple(range(2000, 2500, 10))
+#: the most episodes one evaluation plays
+MAX_EPISODES = 100_000
 #: the files of an ``eval/`` folder
 RESULT_FILES = ("summary.json", "episodes.csv", "traffic.csv", "trip.csv")
 #: the folder, beside ``eval/``, of a run's evaluations under changed conditions
@@ -59,21 +64,53 @@ _CONDITION_CHARS = re.compile(r"[^A-Za-z0-9_.=+-]")
 _CONDITION_LENGTH = 120
 
 
-def parse_seeds(text: str) -> list[int]:
-    """``"2000:2500:10"`` (start:stop:step, Python range) or ``"1,2,3"`` -> list of seeds."""
+def parse_seeds(text: str, where: str = "--seeds") -> list[int]:
+    """``"2000:2500:10"`` (start:stop:step, Python range) or ``"1,2,3"`` -> list of seeds,
+    checked by :func:`check_seeds`; errors name ``where`` (the flag or key that gave ``text``)."""
     try:
         if ":" in text:
             parts = [int(p) for p in text.split(":")]
             if len(parts) not in (2, 3):
                 raise ValueError
-            seeds = list(range(*parts))
+            seeds: Sequence[int] = range(*parts)
         else:
             seeds = [int(p) for p in text.split(",") if p.strip()]
     except ValueError:
-        raise ValueError(f"--seeds {text!r}: expected START:STOP[:STEP] or a comma list") from None
-    if not seeds or min(seeds) < 0:
-        raise ValueError(f"--seeds {text!r} gives no non-negative seeds")
-    return seeds
+        raise ValueError(f"{where} {text!r}: expected START:STOP[:STEP] or a comma list") from None
+    return check_seeds(seeds, f"{where} {text!r}")
+
+
+def check_seeds(seeds: Sequence[int], where: str = "seeds") -> list[int]:
+    """``seeds`` as a list, if they are evaluation seeds: 1 to :data:`MAX_EPISODES` of them,
+    each in ``0..MAX_SEED``, none twice.
+
+    A repeated seed is refused rather than counted once: it would replay the same episode and
+    weigh it twice in the mean and the standard deviation, and counting it once would file
+    fewer episodes than were asked for.
+
+    Raises:
+        ValueError: one line, naming ``where`` and the offending count or seed.
+    """
+    try:
+        count = len(seeds)
+    except OverflowError:  # a range longer than sys.maxsize
+        count = sys.maxsize + 1
+    if count == 0:
+        raise ValueError(f"{where} gives no seeds")
+    if count > MAX_EPISODES:
+        shown = f"{count:,}" if count <= sys.maxsize else f"more than {sys.maxsize:,}"
+        raise ValueError(f"{where} gives {shown} episodes; one evaluation plays at most "
+                         f"{MAX_EPISODES:,}")
+    out = [int(s) for s in seeds]
+    bad = next((s for s in out if not 0 <= s <= MAX_SEED), None)
+    if bad is not None:
+        raise ValueError(f"{where}: seed {bad} is outside 0..{MAX_SEED:,} (SUMO's --seed is a "
+                         "C int)")
+    again = next((s for s, n in Counter(out).items() if n > 1), None)
+    if again is not None:
+        raise ValueError(f"{where} lists seed {again} more than once; each episode needs its "
+                         "own seed")
+    return out
 
 
 def write_rows(path: Path, rows: Sequence[dict[str, Any]]) -> None:
@@ -430,6 +467,9 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
     trained (:mod:`netmarl.envs.hold`); recorded series then have one frame per decision.
     ``device``: where a torch-native simulator keeps its state (default: the CPU).
     """
+    seeds = check_seeds(seeds)
+    if num_envs is not None and (not isinstance(num_envs, int) or num_envs < 1):
+        raise ValueError(f"--envs must be a positive integer, got {num_envs!r}")
     entry = scenario_entry(scenario)
     platoon = entry.records == "platoon"
     greedy = entry.eval_actions == "argmax" if greedy is None else greedy
@@ -443,6 +483,10 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
         env = HeldActions(env, decision_interval)
     results, traffic, trips = [], [], []
     try:
+        if platoon and record:  # traffic.csv: a row of 3 N + 3 numbers per step (~100 B each)
+            T, N = env.spec.episode_steps, env.spec.n_agents
+            check_memory(len(seeds) * (T + 1) * (3 * N + 3) * 100,
+                         f"recording {len(seeds)} episodes of {T} steps of {N} vehicles")
         if callable(actor) and not hasattr(actor, "act"):
             actor = actor(env)
         for i in range(0, len(seeds), B):

@@ -20,7 +20,8 @@ from pydantic import Field, model_validator
 from netmarl.algos import ModelConfig, algorithm_names, build_policy
 from netmarl.algos.policy import NetworkedPolicy
 from netmarl.config import ConfigError, StrictModel, build
-from netmarl.envs import env_config, env_keys, make, scenario_names
+from netmarl.envs import check_env_memory, env_config, env_keys, make, scenario_names
+from netmarl.envs.base import MAX_SEED
 from netmarl.envs.hold import HeldActions
 from netmarl.learners import A2CConfig, UpdateRule, update_rule_class, update_rule_names
 from netmarl.presets import PAPER, load_preset
@@ -111,6 +112,13 @@ class TrainConfig(StrictModel):
                              f"{', '.join(update_rule_names())}")
         rule, options = self.update_rule, self.update_options
         rule.check_run(options, self.num_envs)
+        # episodes take seeds first_episode_seed + 0, 1, ...: at most one per step, plus B
+        last = self.first_episode_seed + self.total_steps + self.num_envs
+        if last > MAX_SEED:
+            start = (f"episode_seed_start={self.episode_seed_start}"
+                     if self.episode_seed_start is not None else f"seed={self.seed}")
+            raise ValueError(f"{start}: training episode seeds could reach {last:,}, above the "
+                             f"largest episode seed {MAX_SEED:,} (SUMO's --seed is a C int)")
         single = rule.steps_per_batch(options) == 1
         if self.reuse_rollout_graph and not single:
             raise ValueError("reuse_rollout_graph=true needs one optimiser step per batch "
@@ -321,8 +329,10 @@ def resolve_config(scenario: str, algo: str, overrides: Mapping[str, Any] | None
     from netmarl.algos import protocol_class
 
     build(protocol_class(algo).Options, cfg.protocol, where=f"protocol ({algo})")
-    _check_decision_interval(cfg.decision_interval, env_config(scenario, **cfg.env))
-    resolve_device(cfg.device)
+    env_cfg = env_config(scenario, **cfg.env)
+    _check_decision_interval(cfg.decision_interval, env_cfg)
+    # before any run folder or simulator: num_envs copies must fit in memory
+    check_env_memory(scenario, env_cfg, cfg.num_envs, resolve_device(cfg.device))
     _check_written_paths(cfg.env)
     return cfg
 

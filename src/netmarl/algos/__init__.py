@@ -44,9 +44,9 @@ class ModelConfig(StrictModel):
     section)."""
 
     hidden: int = Field(64, ge=1, description="width of every layer and of the LSTM")
-    init_gain: float = Field(1.0, gt=0, allow_inf_nan=False, description="scale of the "
-                             "orthogonal initial weights (1: the reference's PyTorch branch; "
-                             "1.414...: its TensorFlow master)")
+    init_gain: float = Field(1.0, gt=0, description="scale of the orthogonal initial weights "
+                             "(1: the reference's PyTorch branch; 1.414...: its TensorFlow "
+                             "master)")
     lstm_biases: Literal[1, 2] = Field(
         1, description="bias vectors of each LSTM cell: 1, or 2 as the reference's nn.LSTMCell "
         "(the same forward pass; RMSprop moves the gates' bias twice as far and the clip's "

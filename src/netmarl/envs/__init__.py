@@ -18,7 +18,7 @@ from netmarl.envs.resco import RESCO_MAPS
 
 __all__ = ["make", "make_parallel_env", "env_config", "env_keys", "SCENARIOS", "ScenarioEntry",
            "BatchedEnv", "EnvSpec", "EnvStateError", "scenario_names", "scenario_entry",
-           "scenario_family"]
+           "scenario_family", "check_env_memory"]
 
 
 @dataclass(frozen=True)
@@ -129,6 +129,22 @@ def env_config(name: str, **overrides: Any) -> Any:
 
 #: each family's config schema, read for its keys without building a config
 _SCHEMAS = {"cacc": "netmarl.envs.cacc:CACCConfig", "atsc": "netmarl.envs.atsc.config:ATSCConfig"}
+
+
+#: each family's check that its copies' arrays fit in memory, before any is built
+_MEMORY_CHECKS = {"cacc": "netmarl.envs.cacc:check_platoon_memory",
+                  "atsc": "netmarl.envs.atsc.config:check_sumo_memory"}
+
+
+def check_env_memory(name: str, config: Any, num_envs: int, device: Any = None) -> None:
+    """Refuse ``num_envs`` copies of scenario ``name`` with ``config`` (its
+    :func:`env_config`) whose arrays cannot fit in memory, before anything is allocated;
+    ``device`` is where a torch-native simulator would keep its state.
+
+    Raises:
+        ConfigError: one line naming the size and the bytes it needs.
+    """
+    _load(_MEMORY_CHECKS[scenario_entry(name).family])(config, num_envs, device)
 
 
 def env_keys(name: str) -> list[str]:

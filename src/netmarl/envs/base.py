@@ -33,7 +33,11 @@ import numpy as np
 from netmarl.graph import AgentGraph
 
 __all__ = ["EnvSpec", "BatchedEnv", "EnvStateError", "SimulatorError", "resolve_seeds",
-           "check_actions", "ensure_steppable"]
+           "check_actions", "ensure_steppable", "MAX_SEED"]
+
+#: the largest episode seed: SUMO's ``--seed`` is a C int (numpy's legacy seeding, which the
+#: CACC draws use, takes up to 2**32 - 1)
+MAX_SEED = 2**31 - 1
 
 
 class EnvStateError(RuntimeError):

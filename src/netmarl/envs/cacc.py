@@ -25,18 +25,19 @@ All copies of the batch advance with array operations: there is no loop over cop
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
 
-from netmarl.config import StrictModel, build
+from netmarl.config import StrictModel, build, check_memory
 from netmarl.envs.base import BatchedEnv, EnvSpec, check_actions, ensure_steppable, resolve_seeds
 from netmarl.graph import AgentGraph
 
 __all__ = ["CACCConfig", "CACCEnv", "cacc_config", "ACTION_GAINS", "ovm_speed",
-           "action_gains", "gain_limit", "gain_bounds"]
+           "action_gains", "gain_limit", "gain_bounds", "check_platoon_memory"]
 
 #: (alpha, beta) of the OVM controller for actions 0..3 (docs/environments.md, "CACC: dynamics").
 ACTION_GAINS = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.5, 0.5]])
@@ -159,6 +160,9 @@ class CACCConfig(StrictModel):
         if self.headway_go <= self.headway_st:
             raise ValueError(f"headway_go ({self.headway_go}) must exceed headway_st "
                              f"({self.headway_st})")
+        if not math.isfinite(self.episode_seconds / self.control_interval):
+            raise ValueError(f"episode_seconds / control_interval ({self.episode_seconds:g} / "
+                             f"{self.control_interval:g}) is beyond a float's range")
         if self.episode_steps < 1:
             raise ValueError("episode_seconds / control_interval must be at least one step")
         if self.gain_max is not None:
@@ -182,6 +186,32 @@ class CACCConfig(StrictModel):
             return None
         return 0.0, self.gain_max if self.gain_max is not None else gain_limit(
             self.control_interval)
+
+
+def check_platoon_memory(cfg: CACCConfig, num_envs: int, device: Any = None) -> None:
+    """Refuse, before anything is allocated, ``num_envs`` platoons whose arrays cannot fit.
+
+    The numpy backend keeps float64 state on the host: two ``[B, T+1]`` leader profiles and
+    seven ``[B, N]`` arrays. The torch backend keeps a ``[B, T+1]`` profile and five ``[B, N]``
+    tensors on ``device`` (in ``cfg.dtype``), and makes its episode draws on the host as float64
+    (``[B, T+1]`` and two ``[B, N]``).
+
+    Raises:
+        ConfigError: naming ``num_envs``, the platoon, the steps and the bytes needed.
+    """
+    B, N, T = num_envs, cfg.n_vehicles, cfg.episode_steps
+    what = (f"num_envs={B} platoons of {N} vehicles over {T:,} steps (episode_seconds="
+            f"{cfg.episode_seconds:g})")
+    if cfg.backend == "numpy":
+        check_memory(8 * B * (2 * (T + 1) + 7 * N), what)
+        return
+    on_device = (8 if cfg.dtype == "float64" else 4) * B * (T + 1 + 5 * N)
+    on_host = 8 * B * (T + 1 + 2 * N)
+    if device is not None and getattr(device, "type", str(device)).startswith("cuda"):
+        check_memory(on_device, what, device)
+        check_memory(on_host, what)
+    else:
+        check_memory(on_device + on_host, what)
 
 
 def ovm_speed(h: np.ndarray, cfg: CACCConfig) -> np.ndarray:
@@ -223,6 +253,7 @@ class CACCEnv(BatchedEnv):
             control_interval=cfg.control_interval, episode_steps=cfg.episode_steps,
             simulator="numpy", action_bounds=cfg.action_bounds)
         B, N, T = num_envs, cfg.n_vehicles, cfg.episode_steps
+        check_platoon_memory(cfg, B)
         self._rows = np.arange(B)
         self._h = np.zeros((B, N))  # headway to predecessor (m)
         self._v = np.zeros((B, N))  # speed (m/s)

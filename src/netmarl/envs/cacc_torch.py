@@ -23,7 +23,14 @@ import numpy as np
 import torch
 
 from netmarl.envs.base import BatchedEnv, EnvStateError, resolve_seeds
-from netmarl.envs.cacc import ACTION_GAINS, CACCConfig, CACCEnv, action_gains, gain_bounds
+from netmarl.envs.cacc import (
+    ACTION_GAINS,
+    CACCConfig,
+    CACCEnv,
+    action_gains,
+    check_platoon_memory,
+    gain_bounds,
+)
 
 __all__ = ["TorchCACCEnv"]
 
@@ -42,10 +49,11 @@ class TorchCACCEnv(BatchedEnv):
         self.num_envs, self.mode, self.autoreset = num_envs, mode, autoreset
         self.device = torch.device(device or "cpu")
         self.dtype = torch.float64 if cfg.dtype == "float64" else torch.float32
+        B, N, T = num_envs, cfg.n_vehicles, cfg.episode_steps
+        check_platoon_memory(cfg, B, self.device)
         # the facts (spec, graph) and the episode draws are the numpy env's own
         self._reference = CACCEnv(cfg, num_envs=1, mode=mode)
         self.spec, self.graph = self._reference.spec, self._reference.graph
-        B, N, T = num_envs, cfg.n_vehicles, cfg.episode_steps
         z = {"dtype": self.dtype, "device": self.device}
         self._gains = torch.as_tensor(ACTION_GAINS, **z)  # [4, 2]
         self._rows = torch.arange(B, device=self.device)

@@ -81,12 +81,12 @@ class SweepSpec(StrictModel):
     @property
     def evaluation_seeds(self) -> tuple[int, ...]:
         """The evaluation seeds of every point (default: the 50 seeds 2000, 2010, ..., 2490)."""
-        from netmarl.evaluate import DEFAULT_SEEDS, parse_seeds
+        from netmarl.evaluate import DEFAULT_SEEDS, check_seeds, parse_seeds
 
         if isinstance(self.eval_seeds, str):
-            seeds = parse_seeds(self.eval_seeds)
+            seeds = parse_seeds(self.eval_seeds, "sweep: eval_seeds")
         elif self.eval_seeds is not None:
-            seeds = list(self.eval_seeds)
+            seeds = check_seeds(self.eval_seeds, "sweep: eval_seeds")
         else:
             seeds = list(DEFAULT_SEEDS)
         return tuple(seeds[: self.eval_episodes] if self.eval_episodes else seeds)

@@ -25,7 +25,7 @@ from typing import ClassVar, Literal
 
 import numpy as np
 import torch
-from pydantic import ConfigDict, Field
+from pydantic import Field
 
 from netmarl.algos.optim import make_optimizer
 from netmarl.algos.policy import Evaluated, NetworkedPolicy, State
@@ -48,8 +48,6 @@ class A2CConfig(StrictModel):
     Every number must be finite (``--set a2c.lr=.inf`` is a config error); in particular
     ``reward_norm > 0``, so reward normalisation never divides by zero.
     """
-
-    model_config = ConfigDict(allow_inf_nan=False)  # merged with StrictModel's settings
 
     batch_size: int = Field(60, ge=1, description="T_B: control steps per update")
     gamma: float = Field(0.99, ge=0, le=1)

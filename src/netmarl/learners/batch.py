@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 
 from netmarl.algos.policy import State
+from netmarl.config import check_memory
 
 __all__ = ["Batch", "RolloutBuffer"]
 
@@ -40,11 +41,17 @@ class Batch:
 
 
 class RolloutBuffer:
-    """Preallocated storage for ``T`` steps of ``B`` copies (no allocation per step)."""
+    """Preallocated storage for ``T`` steps of ``B`` copies (no allocation per step); a size
+    that cannot fit in ``device``'s memory is refused before anything is allocated."""
 
     def __init__(self, T: int, B: int, N: int, S: int, A: int,
                  device: torch.device | str = "cpu"):
         self.T = T
+        # float32 obs, next_obs [S], fingerprints [A], rewards, values, log_probs; int64
+        # actions (per agent); bool first, done (per copy)
+        check_memory(T * B * (N * (4 * (2 * S + A + 3) + 8) + 2),
+                     f"a rollout batch of {T} steps x num_envs={B} x {N} agents",
+                     torch.device(device))
         f32 = {"dtype": torch.float32, "device": device}
         self.obs = torch.zeros(T, B, N, S, **f32)
         self.fingerprints = torch.zeros(T, B, N, A, **f32)

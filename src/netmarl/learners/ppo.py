@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import torch
-from pydantic import ConfigDict, Field
+from pydantic import Field
 
 from netmarl.config import StrictModel
 from netmarl.learners.base import UpdateRule
@@ -24,8 +24,6 @@ __all__ = ["PPO", "PPOOptions"]
 
 class PPOOptions(StrictModel):
     """PPO's own settings (``--set update.KEY=VALUE`` with ``learner=ppo``)."""
-
-    model_config = ConfigDict(allow_inf_nan=False)
 
     gae_lambda: float = Field(0.95, ge=0, le=1, description="GAE(lambda); 1 = n-step returns")
     epochs: int = Field(4, ge=1, description="K optimiser passes over each batch")

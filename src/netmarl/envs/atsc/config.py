@@ -8,9 +8,13 @@ from typing import Literal
 
 from pydantic import Field, field_validator, model_validator
 
-from netmarl.config import StrictModel
+from netmarl.config import StrictModel, check_memory
 
-__all__ = ["ATSCConfig", "SCENARIO_DEFAULTS"]
+__all__ = ["ATSCConfig", "SCENARIO_DEFAULTS", "check_sumo_memory", "SUMO_COPY_BYTES"]
+
+#: a lower bound on one SUMO copy's memory (a grid worker process holds about 130 MB), so that a
+#: num_envs no machine can hold is refused before any worker starts
+SUMO_COPY_BYTES = 64 * 2**20
 
 #: Values that differ between the two scenarios (docs/environments.md, "ATSC: configuration");
 #: applied before user overrides.
@@ -177,3 +181,15 @@ class ATSCConfig(StrictModel):
         """Control steps per episode, ``ceil(episode_seconds / delta_time)``
         (docs/environments.md, "ATSC: control step")."""
         return -(-self.episode_seconds // self.delta_time)
+
+
+def check_sumo_memory(cfg: ATSCConfig, num_envs: int, device: object = None) -> None:
+    """Refuse, before any SUMO starts, ``num_envs`` copies that cannot fit in this machine's
+    memory at :data:`SUMO_COPY_BYTES` each (SUMO runs on the host whatever ``device`` says).
+
+    Raises:
+        ConfigError: naming ``num_envs`` and the bytes needed.
+    """
+    check_memory(num_envs * SUMO_COPY_BYTES,
+                 f"num_envs={num_envs} SUMO copies of {cfg.scenario} (at least "
+                 f"{SUMO_COPY_BYTES // 2**20} MiB each)")

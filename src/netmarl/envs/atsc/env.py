@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from netmarl.envs.atsc import monaco
-from netmarl.envs.atsc.config import ATSCConfig
+from netmarl.envs.atsc.config import ATSCConfig, check_sumo_memory
 from netmarl.envs.atsc.custom import check_routes, custom_graph, custom_layout
 from netmarl.envs.atsc.grid import GridGeometry, build_grid_network, grid_routes_xml
 from netmarl.envs.atsc.layout import Layout, grid_layout, monaco_layout
@@ -94,6 +94,7 @@ class ATSCEnv(BatchedEnv):
         if cfg.record_metrics and mode != "test":
             raise ValueError("record_metrics=True needs mode='test' (the paper records "
                              "evaluation episodes only)")
+        check_sumo_memory(cfg, num_envs)
         self.config, self.num_envs, self.mode, self.autoreset = cfg, num_envs, mode, autoreset
         self.layout, files, routes, self.graph = scenario_parts(cfg)
         lay = self.layout
