@@ -205,12 +205,14 @@ def test_controller_evaluations_are_filed_by_network(tiny, tmp_path, capsys):
     for net in (tiny[0], str(other)):
         code = main(["evaluate", "--controller", "greedy", "--scenario", "atsc_custom",
                      "--root", str(tmp_path / "runs"), "--episodes", "1",
-                     "--set", f"net_file={net}", "--set", f"route_files=[{tiny[1]}]",
-                     "--set", "episode_seconds=60"])
+                     "--set", f"env.net_file={net}", "--set", f"env.route_files=[{tiny[1]}]",
+                     "--set", "env.episode_seconds=60"])
         assert code == 0, capsys.readouterr().err
     folders = sorted(p.name for p in (tmp_path / "runs" / "atsc_custom").iterdir())
     assert folders == ["greedy__net=other", "greedy__net=t"]
+    # the network is the controller's base; the episode length a condition on it
     summary = json.loads((tmp_path / "runs" / "atsc_custom" / "greedy__net=other" / "seed0" /
-                          "eval" / "summary.json").read_text())
+                          "conditions" / "episode_seconds=60" / "summary.json").read_text())
     assert summary["net_file"] == str(other.resolve())
     assert summary["route_files"] == [str(Path(tiny[1]).resolve())]
+
