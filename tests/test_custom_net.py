@@ -216,3 +216,24 @@ def test_controller_evaluations_are_filed_by_network(tiny, tmp_path, capsys):
     assert summary["net_file"] == str(other.resolve())
     assert summary["route_files"] == [str(Path(tiny[1]).resolve())]
 
+
+def test_route_files_takes_a_single_path_as_a_list_of_one(tiny, tmp_path, capsys):
+    import json
+
+    from netmarl.cli import main
+    from netmarl.envs import env_config
+
+    net, routes = tiny
+    listed = env_config("atsc_custom", net_file=net, route_files=[routes]).route_files
+    assert env_config("atsc_custom", net_file=net, route_files=routes).route_files == listed
+    assert env_config("atsc_custom", net_file=net, route_files=Path(routes)).route_files == listed
+    assert listed == (routes,)
+    # the README's form: --set env.route_files=PATH, no brackets
+    code = main(["evaluate", "--controller", "greedy", "--scenario", "atsc_custom",
+                 "--root", str(tmp_path / "runs"), "--episodes", "1",
+                 "--set", f"env.net_file={net}", "--set", f"env.route_files={routes}",
+                 "--set", "env.episode_seconds=60"])
+    assert code == 0, capsys.readouterr().err
+    summary = json.loads((tmp_path / "runs" / "atsc_custom" / "greedy__net=t" / "seed0" /
+                          "conditions" / "episode_seconds=60" / "summary.json").read_text())
+    assert summary["route_files"] == [str(Path(routes).resolve())]

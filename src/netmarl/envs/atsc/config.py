@@ -65,8 +65,8 @@ class ATSCConfig(StrictModel):
         gui: run ``sumo-gui`` (needs ``backend="traci"``).
         net_file: Monaco network file (None: the packaged MoST crop), or the network of
             ``atsc_custom`` (required there).
-        route_files: ``atsc_custom``'s SUMO route files (``.rou.xml``, one or more); every edge
-            they drive on must be in the network.
+        route_files: ``atsc_custom``'s SUMO route files (``.rou.xml``): a list of one or more,
+            or a single path; every edge they drive on must be in the network.
         allow_empty_routes: only warn (stderr) where no vehicle of ``route_files`` departs
             inside the episode, instead of refusing the network: such an episode scores the
             best possible reward whatever the signals do.
@@ -161,6 +161,12 @@ class ATSCConfig(StrictModel):
             raise ValueError("sumo_preload goes into SUMO's worker process; with in_process=True "
                              "start this process under LD_PRELOAD instead")
         return self
+
+    @field_validator("route_files", mode="before")
+    @classmethod
+    def _one_route_file(cls, files: object) -> object:
+        """A single path (``--set env.route_files=my.rou.xml``) is a list of one."""
+        return (os.fspath(files),) if isinstance(files, (str, os.PathLike)) else files
 
     @field_validator("sumo_preload")
     @classmethod
