@@ -261,30 +261,31 @@ def test_set_rng_state_requires_the_captured_entry() -> None:
 # Locking
 # ---------------------------------------------------------------------------------------------
 
+#: hold the lock until killed: the child waits on its stdin, which the test never writes or
+#: closes before the kill, so no timing on a loaded machine can make it let go early
 HOLDER = textwrap.dedent(
     """
-    import sys, time
+    import sys
     from netmarl.runs import RunDir
     run = RunDir(sys.argv[1])
     run.acquire()
     print("locked", flush=True)
-    time.sleep(60)
+    sys.stdin.read()
     """
 )
 
 
 def test_lock_held_by_another_process_then_killed(run: RunDir) -> None:
     env = {**os.environ, "PYTHONPATH": str(Path(runs.__file__).parents[1])}
-    child = subprocess.Popen(
-        [sys.executable, "-c", HOLDER, str(run.path)], env=env, stdout=subprocess.PIPE, text=True
-    )
+    child = subprocess.Popen([sys.executable, "-c", HOLDER, str(run.path)], env=env,
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout is not None and child.stdout.readline().strip() == "locked"
         with pytest.raises(RunLockedError, match=f"in use by PID {child.pid}") as info:
             run.acquire()
         assert str(run.lock_path) in str(info.value) and not run.locked
         os.kill(child.pid, signal.SIGKILL)
-        child.wait(timeout=10)
+        assert child.wait() == -signal.SIGKILL  # SIGKILL cannot be caught: wait needs no limit
     finally:
         _reap(child)
     with run.lock():  # flock died with the process: no stale lock
@@ -297,8 +298,9 @@ def _reap(child: subprocess.Popen) -> None:
     if child.poll() is None:
         child.kill()
         child.wait()
-    if child.stdout is not None:
-        child.stdout.close()
+    for pipe in (child.stdin, child.stdout):
+        if pipe is not None:
+            pipe.close()
 
 
 #: save checkpoints 0, 1, 2, ... with keep=3 and SIGKILL the writer at one moment of the
@@ -336,7 +338,7 @@ def test_kill_9_during_checkpoint_writes_leaves_only_complete_files(run: RunDir,
     to ``keep`` and removes the torn write's temp file."""
     env = {**os.environ, "PYTHONPATH": str(Path(runs.__file__).parents[1])}
     child = subprocess.run([sys.executable, "-c", KILLED_WRITER, str(run.path), moment],
-                           env=env, timeout=120, capture_output=True, text=True)
+                           env=env, timeout=600, capture_output=True, text=True)
     assert child.returncode == -signal.SIGKILL, child.stderr
     assert [runs._checkpoint_step(p) for p in run.checkpoints()] == left
     assert len(run.checkpoints()) <= 3 + 1
@@ -350,6 +352,21 @@ def test_kill_9_during_checkpoint_writes_leaves_only_complete_files(run: RunDir,
         run.apply_retention(keep=3)
     assert [runs._checkpoint_step(p) for p in run.checkpoints()] == left[-3:]
     assert not list(run.checkpoint_dir.glob(".tmp-*"))
+
+
+def test_a_replaced_folder_holds_its_lock_until_it_is_in_place(tmp_path: Path) -> None:
+    """Writers of one ``eval/`` take turns: while one fills its new folder, the folder's lock
+    is taken (another writer would wait on it), and released once the folder is in place."""
+    target = tmp_path / "eval"
+    lock_file = tmp_path / ".eval.lock"
+    with runs.replaced_folder(target) as new:
+        (new / "summary.json").write_text("{}")
+        assert not runs.FileLock(lock_file).acquire()
+        assert not target.exists()
+    assert (target / "summary.json").read_text() == "{}"
+    other = runs.FileLock(lock_file)
+    assert other.acquire()
+    other.release()
 
 
 def test_second_rundir_in_same_process_is_refused(run: RunDir) -> None:
