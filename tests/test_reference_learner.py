@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from netmarl.algos import build_policy
+from netmarl.algos.optim import clip_grad_norm
 from netmarl.config import ConfigError
 from netmarl.nn import StackedLSTMCell
 from netmarl.runconfig import resolve_config
@@ -208,3 +209,27 @@ def test_double_step_recomputes_even_with_many_copies():
     cfg = resolve_config("cacc_catchup", "neurcomm", {"num_envs": 8,
                                                        "a2c.batch_boundary": "double_step"})
     assert not cfg.reuses_rollout_graph
+
+
+def test_the_clip_norm_is_exact_on_large_stacked_gradients():
+    """The joint norm of a Monaco-sized stacked gradient (28 agents' LSTM input weights, 917,504
+    entries) to float64 accuracy, where float32 loses up to 2e-5 of it; the clipped gradient's
+    norm is then max_norm, as torch's clip would make it."""
+    g = torch.Generator().manual_seed(0)
+    params = [nn.Parameter(torch.zeros(28, 128, 256)), nn.Parameter(torch.zeros(28, 256))]
+    for p in params:
+        p.grad = torch.rand(p.shape, generator=g) * 0.1  # all positive: float32 sums drift
+
+    def norm64():
+        return math.sqrt(sum(float((p.grad.double() ** 2).sum()) for p in params))
+
+    want = norm64()
+    assert want > 40.0  # the clip acts
+    got = clip_grad_norm(params, 40.0)
+    assert got.dtype == torch.float64 and abs(float(got) - want) <= 1e-12 * want
+    assert norm64() == pytest.approx(40.0 * want / (want + 1e-6), rel=1e-6)
+    for p in params:
+        p.grad = torch.full(p.shape, 1e-4)
+    small = norm64()
+    assert float(clip_grad_norm(params, 40.0)) == pytest.approx(small, rel=1e-12)
+    assert norm64() == pytest.approx(small, rel=1e-12)  # below max_norm: unchanged

@@ -1,4 +1,5 @@
-"""The learner's optimiser: RMSprop as PyTorch computes it, or as TensorFlow 1 does.
+"""The learner's optimiser, RMSprop as PyTorch computes it or as TensorFlow 1 does, and the
+joint gradient clip.
 
 The two differ in two places (docs/algorithms.md, item 11), which matter early in training:
 
@@ -15,6 +16,11 @@ about ``lr / sqrt(1 - alpha)`` = 10 ``lr`` per parameter whatever the gradient's
 A2C, and grow towards PyTorch's as the accumulator forgets its start (half after 69 updates).
 The reference code's PyTorch branch uses the first; its TensorFlow master, which made the
 reference's published ATSC learning curves, the second.
+
+:func:`clip_grad_norm` clips the gradient of every agent's parameters by their joint L2 norm,
+accumulated in float64: netmarl stacks all agents' weights in a few large tensors (close to a
+million entries for Monaco's LSTM input weights), whose float32 norm loses up to 2e-5 of its
+value, while the reference sums many small per-agent tensors and loses about 6e-7.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from typing import Literal
 
 import torch
 
-__all__ = ["TF1RMSprop", "make_optimizer"]
+__all__ = ["TF1RMSprop", "make_optimizer", "clip_grad_norm"]
 
 
 class TF1RMSprop(torch.optim.Optimizer):
@@ -79,3 +85,22 @@ def make_optimizer(params: Iterable[torch.Tensor], style: Literal["torch", "tf1"
     if style == "tf1":
         return TF1RMSprop(params, lr=lr, alpha=alpha, eps=eps)
     raise ValueError(f"unknown RMSprop style {style!r}; choose 'torch' or 'tf1'")
+
+
+def clip_grad_norm(params: Iterable[torch.Tensor], max_norm: float) -> torch.Tensor:
+    """Scale every gradient by ``min(1, max_norm / (norm + 1e-6))``, as
+    ``torch.nn.utils.clip_grad_norm_`` does, with the joint norm accumulated in float64.
+
+    Returns:
+        The joint L2 norm before clipping (a 0-d float64 tensor; ``inf`` or ``nan`` if a
+        gradient is not finite, and then the gradients are not finite either).
+    """
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return torch.zeros((), dtype=torch.float64)
+    norms = [torch.linalg.vector_norm(g.detach(), 2, dtype=torch.float64) for g in grads]
+    total = torch.linalg.vector_norm(torch.stack(norms), 2)
+    scale = torch.clamp(max_norm / (total + 1e-6), max=1.0)
+    for g in grads:
+        g.mul_(scale.to(g.dtype))
+    return total

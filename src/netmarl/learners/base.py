@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from pydantic import Field
 
-from netmarl.algos.optim import make_optimizer
+from netmarl.algos.optim import clip_grad_norm, make_optimizer
 from netmarl.algos.policy import Evaluated, NetworkedPolicy, State
 from netmarl.config import StrictModel
 from netmarl.learners.batch import Batch
@@ -210,8 +210,7 @@ class UpdateRule:
         loss = sum(terms.values())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(),
-                                                   self.config.max_grad_norm)
+        grad_norm = clip_grad_norm(self.policy.parameters(), self.config.max_grad_norm)
         if not math.isfinite(float(grad_norm)):
             raise NumericalError(f"gradient norm is {float(grad_norm)} at env step {step}"
                                  f"{self._first_bad_gradient()}")
