@@ -98,7 +98,8 @@ def test_a_rule_without_targets_fails_loudly(monkeypatch):
     ({"a2c.epochs": 4}, "a2c.epochs: this key is now update.epochs with learner=ppo"),
     ({"a2c.hidden": 32}, "a2c.hidden: this key is now model.hidden"),
     ({"update.epochs": 4}, "learner=a2c has no settings of its own.*set learner=ppo"),
-    ({"learner": "ppo", "update.epoch": 4}, "unknown key 'epoch'"),
+    ({"learner": "ppo", "update.epoch": 4},
+     "update.epoch: unknown key; did you mean update.epochs"),
     ({"learner": "sgd"}, "unknown learner 'sgd'; valid: a2c, ppo"),
 ])
 def test_learner_settings_are_checked_in_one_line(over, message):
