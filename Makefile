@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml
 
 test: venv
 	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/mypy src
 	$(BIN)/python -m pytest -q
 
 test-fast: venv

@@ -51,3 +51,8 @@ def test_gains_actions_are_a_box_and_pass_the_api_test():
     env.reset(seed=3)
     _, reward, _, _, _ = env.step({a: np.array([0.5, 1.5], dtype=np.float32) for a in env.agents})
     assert len(reward) == 8
+
+
+def test_a_torch_native_env_is_refused_in_one_line():
+    with pytest.raises(ValueError, match="not a torch-native one"):
+        make_parallel_env("cacc_catchup", backend="torch")

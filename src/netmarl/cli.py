@@ -11,6 +11,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 __all__ = ["main"]
 
@@ -148,7 +149,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, object], Path]:
+def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, Any], Path]:
     """Run the evaluation ``netmarl evaluate`` asks for; its summary and its folder.
 
     ``--set`` takes ``env.KEY=VALUE`` as every command does and changes the conditions from

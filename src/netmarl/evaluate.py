@@ -34,7 +34,7 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -454,7 +454,7 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
                                mixed=mixed)
             results += res[:n_real]
             if not platoon and record:
-                recs = env.pop_records()
+                recs = cast(Any, env).pop_records()  # an ATSC env, perhaps held
                 traffic += [r for r in recs["traffic"] if r["copy"] < n_real]
                 trips += [r for r in recs["trips"] if r["copy"] < n_real]
     finally:

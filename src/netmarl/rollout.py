@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from netmarl.algos.policy import NetworkedPolicy
-from netmarl.envs.base import BatchedEnv, EnvSpec
+from netmarl.envs.base import Array, BatchedEnv, EnvSpec
 
 __all__ = ["EpisodeResult", "Controller", "PolicyController", "run_episodes",
            "uniform_fingerprints"]
@@ -41,11 +41,12 @@ class EpisodeResult:
 
 
 class Controller(Protocol):
-    """A non-learning controller: ``act(obs [B, N, S_max]) -> actions [B, N]``."""
+    """A non-learning controller: ``act(obs [B, N, S_max]) -> actions [B, N]``, taking the
+    env's arrays (tensors from a torch-native env)."""
 
     def reset(self) -> None: ...
 
-    def act(self, obs: np.ndarray) -> np.ndarray: ...
+    def act(self, obs: Array) -> Array: ...
 
 
 class PolicyController:

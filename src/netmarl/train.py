@@ -600,7 +600,8 @@ def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None,
     bar = tqdm(total=cfg.total_steps, initial=min(trainer.env_steps, cfg.total_steps),
                disable=not trainer.progress, unit="step", dynamic_ncols=True,
                mininterval=2.0)
-    due, recent, done_updates, waiting = False, [], 0, False
+    recent: list[float] = []  # the last 20 episode rewards, for the progress bar
+    due, done_updates, waiting = False, 0, False
     try:
         while not (trainer.env_steps >= cfg.total_steps and trainer.can_checkpoint()):
             if stop_after is not None and done_updates >= stop_after:

@@ -184,12 +184,13 @@ class CommProtocol(nn.Module):
         self.dynamic_size = 0
 
     @classmethod
-    def information_delay(cls, d: int, options: StrictModel) -> float:
+    def information_delay(cls, d: int, options: Any) -> float:
         """Steps until agent ``j``'s state at step ``t`` first reaches the hidden state of an
         agent ``i`` at hop distance ``d`` from it (0: in the same step; ``math.inf``: never).
 
         Every protocol states its rule (the paper's Lemma 1 and Proposition 1);
-        ``tests/test_propagation.py`` measures it for every registered protocol.
+        ``tests/test_propagation.py`` measures it for every registered protocol. ``options``
+        is an instance of the protocol's own :attr:`Options`.
         """
         raise NotImplementedError(f"{cls.__name__} must state its information_delay(d)")
 

@@ -36,5 +36,5 @@ class IA2CConsensus(CommProtocol):
 
     @torch.no_grad()
     def after_update(self, policy: nn.Module) -> None:
-        for p in policy.lstm.parameters():  # weight_ih, weight_hh, bias: each [N, ...]
+        for p in policy.get_submodule("lstm").parameters():  # weight_ih, weight_hh, bias [N, ...]
             p.copy_(torch.einsum("ij,j...->i...", self.consensus, p))

@@ -79,6 +79,12 @@ class ImagCommOptions(StrictModel):
 
 class ImagComm(NeurComm):
     Options = ImagCommOptions
+    options: ImagCommOptions
+    # the slow target weights (registered buffers, where target_ema > 0)
+    _slow_state_weight: torch.Tensor
+    _slow_state_bias: torch.Tensor
+    _slow_abstract_weight: torch.Tensor
+    _slow_abstract_bias: torch.Tensor
 
     @classmethod
     def information_delay(cls, d: int, options: ImagCommOptions) -> float:

@@ -14,6 +14,7 @@ information from distance ``d`` arrives with delay ``d - 1`` (the paper's Lemma 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import torch
 
@@ -23,7 +24,7 @@ from netmarl.config import StrictModel
 
 class NeurComm(CommProtocol):
     @classmethod
-    def information_delay(cls, d: int, options: StrictModel) -> float:
+    def information_delay(cls, d: int, options: Any) -> float:
         """Lemma 1: distance-d states arrive after d - 1 steps (hops of the message graph)."""
         return max(math.ceil(d / cls.hops) - 1, 0)
 

@@ -20,7 +20,7 @@ reference's published ATSC learning curves, the second.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import Literal
+from typing import Literal, overload
 
 import torch
 
@@ -47,8 +47,15 @@ class TF1RMSprop(torch.optim.Optimizer):
                 self.state[p]["square_avg"] = torch.ones_like(
                     p, memory_format=torch.preserve_format)
 
+    # torch.optim.Optimizer's two signatures: no closure gives None, a closure its loss
+    @overload
+    def step(self, closure: None = None) -> None: ...
+
+    @overload
+    def step(self, closure: Callable[[], float]) -> float: ...
+
     @torch.no_grad()
-    def step(self, closure: Callable[[], torch.Tensor] | None = None) -> torch.Tensor | None:
+    def step(self, closure: Callable[[], float] | None = None) -> float | None:
         loss = None
         if closure is not None:
             with torch.enable_grad():

@@ -18,6 +18,7 @@ Environment-facing tensors are ``[T, B, N, *]``; inside, agent-first ``[N, T*B, 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -85,6 +86,8 @@ class NetworkedPolicy(nn.Module):
         protocol: the algorithm's communication protocol (built on the same ``ctx``).
     """
 
+    _last_action: torch.Tensor  # [N, 1] each agent's largest action index (a buffer)
+
     def __init__(self, ctx: ProtocolContext, protocol: CommProtocol,
                  rollout_value: str = "same_step"):
         super().__init__()
@@ -105,7 +108,8 @@ class NetworkedPolicy(nn.Module):
         self.critic = ctx.linear(h + ctx.max_degree * a, 1, in_mask=critic_mask)
         sizes = torch.as_tensor(ctx.spec.action_sizes)
         self.register_buffer("_last_action", (sizes - 1)[:, None], persistent=False)  # [N, 1]
-        self._compiled_step = self._compiled_act = None
+        self._compiled_step: Callable[..., tuple] | None = None  # as _decide_tensors
+        self._compiled_act: AOTStep | None = None
 
     def _apply(self, fn, *args, **kwargs):
         """``.to(device)`` and friends move the context's tensors too (masks, neighbour
@@ -165,13 +169,13 @@ class NetworkedPolicy(nn.Module):
         # Eager: zero the state only where an episode starts (fewer tiny ops). Compiled: always
         # (the multiply fuses away, and a data-dependent branch would split the graph).
         always = torch.compiler.is_compiling()
-        starts = None if always else first.any(dim=1).tolist()
+        starts = [True] * T if always else first.any(dim=1).tolist()
         dyn_w = self._dynamic_weight()
         h, c = state
         hiddens, aux_steps = [], []
         for t in range(T):
             sent = h
-            if always or starts[t]:
+            if starts[t]:
                 h, c = h * keep[t], c * keep[t]
             gates = gate_steps[t]
             if self.protocol.dynamic_size:

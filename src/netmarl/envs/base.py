@@ -26,14 +26,21 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 
 from netmarl.graph import AgentGraph
 
-__all__ = ["EnvSpec", "BatchedEnv", "EnvStateError", "SimulatorError", "resolve_seeds",
+if TYPE_CHECKING:
+    import torch
+
+__all__ = ["Array", "EnvSpec", "BatchedEnv", "EnvStateError", "SimulatorError", "resolve_seeds",
            "check_actions", "ensure_steppable"]
+
+
+#: the arrays of a batched env: numpy, or torch tensors on its device where ``tensors`` is True
+Array: TypeAlias = "np.ndarray | torch.Tensor"
 
 
 class EnvStateError(RuntimeError):
@@ -177,11 +184,11 @@ class BatchedEnv(ABC):
     tensors: bool = False
 
     @abstractmethod
-    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
+    def reset(self, seed: int | Sequence[int] | None = None) -> Array:
         """Start a new episode in every copy; returns ``obs [B, N, S_max]``."""
 
     @abstractmethod
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(self, actions: Any) -> tuple[Array, Array, Array, dict[str, Any]]:
         """Advance every copy one control step; returns ``(obs, reward, done, info)``."""
 
     @property

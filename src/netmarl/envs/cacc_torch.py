@@ -46,7 +46,7 @@ class TorchCACCEnv(BatchedEnv):
         self._reference = CACCEnv(cfg, num_envs=1, mode=mode)
         self.spec, self.graph = self._reference.spec, self._reference.graph
         B, N, T = num_envs, cfg.n_vehicles, cfg.episode_steps
-        z = {"dtype": self.dtype, "device": self.device}
+        z: dict[str, Any] = {"dtype": self.dtype, "device": self.device}
         self._gains = torch.as_tensor(ACTION_GAINS, **z)  # [4, 2]
         self._rows = torch.arange(B, device=self.device)
         self._h, self._v, self._u = (torch.zeros(B, N, **z) for _ in range(3))
@@ -63,7 +63,7 @@ class TorchCACCEnv(BatchedEnv):
     def _start(self, rows: np.ndarray, seeds: np.ndarray) -> None:
         h, v, v0 = self._reference._initial_state(seeds)  # numpy, on the host
         idx = torch.as_tensor(rows, device=self.device)
-        z = {"dtype": self.dtype, "device": self.device}
+        z: dict[str, Any] = {"dtype": self.dtype, "device": self.device}
         self._h[idx], self._v[idx] = torch.as_tensor(h, **z), torch.as_tensor(v, **z)
         self._v0[idx] = torch.as_tensor(v0, **z)
         self._u[idx] = 0.0

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from netmarl.envs.base import BatchedEnv
+from netmarl.envs.base import Array, BatchedEnv
 
 __all__ = ["HeldActions"]
 
@@ -48,21 +48,21 @@ class HeldActions(BatchedEnv):
         self.graph, self.num_envs = env.graph, env.num_envs
         self.mode, self.autoreset, self.tensors = env.mode, env.autoreset, env.tensors
 
-    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
+    def reset(self, seed: int | Sequence[int] | None = None) -> Array:
         return self.env.reset(seed=seed)
 
-    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(self, actions: Any) -> tuple[Array, Array, Array, dict[str, Any]]:
         """Hold ``actions [B, N]`` for ``k`` control steps (see the module docstring)."""
-        reward_sum, global_sum = None, None
-        for i in range(self.k):
-            obs, reward, done, info = self.env.step(actions)
-            reward_sum = reward if reward_sum is None else reward_sum + reward
-            g = info["global_reward"]
-            global_sum = g if global_sum is None else global_sum + g
-            if done.any() and i < self.k - 1:
-                raise RuntimeError(f"an episode ended {i + 1} control steps into a decision "
+        obs, reward_sum, done, info = self.env.step(actions)
+        global_sum = info["global_reward"]
+        for i in range(1, self.k):
+            if done.any():
+                raise RuntimeError(f"an episode ended {i} control steps into a decision "
                                    f"held for {self.k}; the decision interval must divide "
                                    "every episode's length")
+            obs, reward, done, info = self.env.step(actions)
+            reward_sum = reward_sum + reward
+            global_sum = global_sum + info["global_reward"]
         info = {**info, "global_reward": global_sum / self.k, "control_steps": self.k}
         return obs, reward_sum, done, info
 

@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from netmarl.envs.base import BatchedEnv
+from netmarl.envs.base import Array, BatchedEnv
 
 __all__ = ["NetmarlParallelEnv"]
 
@@ -30,6 +30,9 @@ class NetmarlParallelEnv(ParallelEnv):
         if env.num_envs != 1 or env.autoreset:
             raise ValueError("NetmarlParallelEnv needs a batched env with num_envs=1 and "
                              "autoreset=False")
+        if env.tensors:
+            raise ValueError("NetmarlParallelEnv needs an env of numpy arrays, not a torch-native "
+                             "one (env.backend=numpy)")
         self.env = env
         spec = env.spec
         self.possible_agents = list(spec.agent_ids)
@@ -53,9 +56,11 @@ class NetmarlParallelEnv(ParallelEnv):
     def action_space(self, agent: str) -> spaces.Space:
         return self.action_spaces[agent]
 
-    def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        # obs [1, N, S_max] -> per-agent unpadded vectors
-        return {a: obs[0, i, : self._obs_sizes[a]].copy()
+    def _split(self, obs: Array) -> dict[str, np.ndarray]:
+        # obs [1, N, S_max] (numpy: the constructor refuses tensors) -> per-agent unpadded
+        # vectors
+        host = np.asarray(obs)
+        return {a: host[0, i, : self._obs_sizes[a]].copy()
                 for i, a in enumerate(self.possible_agents)}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -81,9 +86,9 @@ class NetmarlParallelEnv(ParallelEnv):
         terminated = finished and not full_length
         truncated = finished and full_length
         agents = self.agents
+        infos: dict[str, dict[str, Any]] = {a: {} for a in agents}
         out = (self._split(obs), {a: float(reward[0, i]) for i, a in enumerate(agents)},
-               {a: terminated for a in agents}, {a: truncated for a in agents},
-               {a: {} for a in agents})
+               {a: terminated for a in agents}, {a: truncated for a in agents}, infos)
         if finished:
             self.agents = []
         return out

@@ -199,8 +199,8 @@ def _curve_rows(run: Run) -> Rows:
         reward = test.copy()
     ma, sd = moving_average(reward, CURVE_WINDOW), moving_std(reward, CURVE_WINDOW)
     imag = cols.get("imag_rmse")
-    imag_ok = imag is not None and np.isfinite(imag).all()
-    imag_ma = moving_average(imag, CURVE_WINDOW) if imag_ok else None
+    imag_ma = (moving_average(imag, CURVE_WINDOW)
+               if imag is not None and np.isfinite(imag).all() else None)
     rows = []
     for i in subsample_indices(reward.size, CURVE_POINTS):
         rows.append({"scenario": run.scenario, "method": run.method, "algo": run.algo,
@@ -217,8 +217,9 @@ def _run_traffic(run: Run) -> tuple[np.ndarray, dict[str, np.ndarray]] | None:
         return None
     times, inverse = np.unique(cols["time_sec"], return_inverse=True)
     counts = np.bincount(inverse, minlength=times.size)
-    out = {k: np.bincount(inverse, weights=cols[k], minlength=times.size) / counts
-           for k in ("avg_queue", "avg_wait_sec") if k in cols}
+    out: dict[str, np.ndarray] = {
+        k: np.bincount(inverse, weights=cols[k], minlength=times.size) / counts
+        for k in ("avg_queue", "avg_wait_sec") if k in cols}
     return times, out
 
 

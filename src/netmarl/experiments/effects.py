@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,10 +47,14 @@ class Variant:
         """The seeds with an evaluation (``eval/summary.json``)."""
         return [r for r in self.runs if r.summary]
 
+    @property
+    def summaries(self) -> list[dict[str, Any]]:
+        """The ``eval/summary.json`` of every evaluated seed."""
+        return [r.summary for r in self.runs if r.summary]
+
     def values(self, key: str) -> np.ndarray:
         """``summary[key]`` of every evaluated seed."""
-        return np.array([float(r.summary[key]) for r in self.evaluated
-                         if r.summary.get(key) is not None])
+        return np.array([float(s[key]) for s in self.summaries if s.get(key) is not None])
 
     def mean(self, key: str) -> float | None:
         v = self.values(key)
@@ -57,7 +62,7 @@ class Variant:
 
     def collisions(self) -> tuple[int, int]:
         """(collided, evaluated) episodes over every seed."""
-        done = [r.summary for r in self.evaluated]
+        done = self.summaries
         return (sum(int(s.get("collisions", 0)) for s in done),
                 sum(int(s.get("episodes", 0)) for s in done))
 

@@ -92,7 +92,8 @@ class Cell:
         self.agg: Aggregate | None = aggregate(values) if values.size else None
         steps = [int(r["trained_steps"]) for r in self.runs if r.get("trained_steps")
                  is not None]
-        self.steps_min, self.steps_max = (min(steps), max(steps)) if steps else (None, None)
+        self.steps_min: int | None = min(steps) if steps else None
+        self.steps_max: int | None = max(steps) if steps else None
         episodes = [int(r["episodes"]) for r in self.runs if r.get("episodes") is not None]
         self.episodes = min(episodes) if episodes else None
         collided = [int(r["collisions"]) for r in self.runs if r.get("collisions") is not None]

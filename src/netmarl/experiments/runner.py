@@ -219,7 +219,8 @@ def _run_local(points: list[SweepPoint], workers: int, run_fn: RunFn, on_done: O
                     row = future.result()
                 except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OS
                     row = failed_result(futures[future], err)
-                on_done(row)
+                if row is not None:  # None: a point the stopped sweep never started
+                    on_done(row)
     except BaseException:
         pool.shutdown(wait=True, cancel_futures=True)
         raise

@@ -19,8 +19,10 @@ Nothing here depends on the communication protocol.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Iterator
+import operator
+from collections.abc import Callable, Iterator
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -116,11 +118,12 @@ class UpdateRule:
                                         alpha=config.rms_alpha, eps=config.rms_eps)
         device = next(policy.parameters()).device
         self.weights = spatial_weights(distances, config.coop_gamma).to(device)  # [N, N]
-        self._recompute_terms = None
+        self._recompute_terms: Callable[..., tuple[dict[str, torch.Tensor], dict[str, torch.Tensor],
+                                             State | None]] | None = None
         #: (h, c) after the last recomputed batch, detached, each [N, B, H] (None after an
         #: update on the rollout's own graph); the reference starts its next update there (Q2)
         self.recomputed_state: State | None = None
-        self._optimizer_step = self.optimizer.step
+        self._optimizer_step: Callable[[], object] = self.optimizer.step
         self._tensor_lr = False  # set by enable_compile
         # a 0-d tensor changed in place, so that a schedule does not recompile the loss
         self.entropy_coef = torch.tensor(float(config.entropy_coef))
@@ -209,7 +212,7 @@ class UpdateRule:
         for name, value in terms.items():
             if not torch.isfinite(value):
                 raise NumericalError(f"{name} is {value.item()} at env step {step}")
-        loss = sum(terms.values())
+        loss: torch.Tensor = functools.reduce(operator.add, terms.values())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(),

@@ -45,16 +45,19 @@ class RolloutBuffer:
     def __init__(self, T: int, B: int, N: int, S: int, A: int,
                  device: torch.device | str = "cpu"):
         self.T = T
-        f32 = {"dtype": torch.float32, "device": device}
-        self.obs = torch.zeros(T, B, N, S, **f32)
-        self.fingerprints = torch.zeros(T, B, N, A, **f32)
+
+        def f32(*shape: int) -> torch.Tensor:
+            return torch.zeros(*shape, dtype=torch.float32, device=device)
+
+        self.obs = f32(T, B, N, S)
+        self.fingerprints = f32(T, B, N, A)
         self.first = torch.zeros(T, B, dtype=torch.bool, device=device)
         self.actions = torch.zeros(T, B, N, dtype=torch.int64, device=device)
-        self.rewards = torch.zeros(T, B, N, **f32)
-        self.values = torch.zeros(T, B, N, **f32)
+        self.rewards = f32(T, B, N)
+        self.values = f32(T, B, N)
         self.done = torch.zeros(T, B, dtype=torch.bool, device=device)
-        self.next_obs = torch.zeros(T, B, N, S, **f32)
-        self.log_probs = torch.zeros(T, B, N, **f32)
+        self.next_obs = f32(T, B, N, S)
+        self.log_probs = f32(T, B, N)
 
     def batch(self, bootstrap: torch.Tensor, start_state: State) -> Batch:
         return Batch(self.obs, self.fingerprints, self.first, self.actions, self.rewards,

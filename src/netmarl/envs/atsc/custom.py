@@ -75,7 +75,8 @@ def custom_layout(facts: NetFacts, dedupe: bool) -> Layout:
                              f"characters, its links {len(facts.tl_links[tl])}")
         phases.append(greens)
     links = [facts.tl_links[tl] for tl in ids]
-    shared = {}  # (agent, first lane) -> the further lanes its link signals
+    # (agent, first lane) -> the further lanes its link signals
+    shared: dict[tuple[int, str], tuple[str, ...]] = {}
     for n, tl in enumerate(ids):
         for k, extra in facts.tl_shared_lanes.get(tl, {}).items():
             shared[n, links[n][k]] = tuple(dict.fromkeys(shared.get((n, links[n][k]), ())

@@ -48,24 +48,26 @@ def scenario_parts(cfg: ATSCConfig) -> tuple[Layout, CopyFiles, str, AgentGraph]
     if cfg.scenario == "grid":
         geo = GridGeometry(cfg.n_rows, cfg.n_cols)
         folder = build_grid_network(geo, _cache_dir(cfg), cfg.detector_period)
-        net = folder / "exp.net.xml"
+        net = str(folder / "exp.net.xml")
         layout = grid_layout(read_net(net), geo, cfg.dedupe_lanes)
-        files = CopyFiles(str(net), str(folder / "exp.add.xml"))
+        files = CopyFiles(net, str(folder / "exp.add.xml"))
         routes = grid_routes_xml(geo, cfg.peak_flow1, cfg.peak_flow2, cfg.speed_dev)
         graph = AgentGraph.grid(cfg.n_rows, cfg.n_cols)
     elif cfg.scenario == "monaco":
-        net = os.path.expanduser(cfg.net_file) if cfg.net_file else monaco.default_net_file()
+        net = (os.path.expanduser(cfg.net_file) if cfg.net_file
+               else str(monaco.default_net_file()))
         layout = monaco_layout(read_net(net), cfg.dedupe_lanes)
-        files = CopyFiles(str(net), None)
+        files = CopyFiles(net, None)
         routes = monaco.monaco_routes_xml(cfg.flow_rate)
         graph = AgentGraph(layout.agent_ids, monaco.NEIGHBORS)
     else:  # any network: agents, phases and graph from the net file itself
+        assert cfg.net_file is not None  # ATSCConfig requires it of atsc_custom
         net = os.path.expanduser(cfg.net_file)
         facts = read_net(net, any_network=True)
         layout = custom_layout(facts, cfg.dedupe_lanes)
         check_routes(cfg.route_files, facts, cfg.begin_time, cfg.episode_seconds,
                      empty_ok=cfg.allow_empty_routes)
-        files = CopyFiles(str(net), None, tuple(cfg.route_files))
+        files = CopyFiles(net, None, tuple(cfg.route_files))
         routes = ""
         graph = custom_graph(facts, layout, cfg.neighbors)
     return layout, files, routes, graph
@@ -98,8 +100,9 @@ class ATSCEnv(BatchedEnv):
         self.layout, files, routes, self.graph = scenario_parts(cfg)
         lay = self.layout
         factor = 2 if cfg.state == "wave_wait" else 1
-        highs = [cfg.clip_wave] + ([cfg.clip_wait] if factor == 2 else [])
-        high = np.inf if any(h is None for h in highs) else float(max(highs))
+        clips = [cfg.clip_wave] + ([cfg.clip_wait] if factor == 2 else [])
+        highs = [h for h in clips if h is not None]
+        high = float(max(highs)) if len(highs) == len(clips) else np.inf
         self.spec = EnvSpec(
             name=name or f"atsc_{cfg.scenario}", agent_ids=lay.agent_ids,
             obs_sizes=tuple(factor * n for n in lay.obs_sizes),

@@ -59,20 +59,29 @@ class _Parser:
         self.link_edges: dict[str, set[str]] = {}
         self.current_tl: str | None = None
 
+    def required(self, elem: ET.Element, name: str) -> str:
+        """Attribute ``name`` of ``elem``, which SUMO's network schema requires."""
+        value = elem.get(name)
+        if value is None:
+            raise ValueError(f"{self.path}: a <{elem.tag}> element without its {name!r} "
+                             "attribute: not a valid SUMO network")
+        return value
+
     def start(self, elem: ET.Element) -> None:
         if elem.tag == "tlLogic":
-            tl = elem.get("id")
+            tl = self.required(elem, "id")
             self.current_tl = tl if tl not in self.programs else None  # the first program only
             if self.current_tl is not None:
                 self.programs[tl] = []
         elif elem.tag == "phase" and self.current_tl is not None:
-            self.programs[self.current_tl].append(elem.get("state"))
+            self.programs[self.current_tl].append(self.required(elem, "state"))
         elif elem.tag == "edge" and elem.get("function") != "internal":
-            self.edges[elem.get("id")] = (elem.get("from"), elem.get("to"))
+            # walking areas and crossings join no junctions: "" matches none
+            self.edges[self.required(elem, "id")] = (elem.get("from", ""), elem.get("to", ""))
 
     def end(self, elem: ET.Element) -> None:
         if elem.tag == "lane" and not elem.get("id", ":").startswith(":"):
-            self.lengths[elem.get("id")] = float(elem.get("length"))
+            self.lengths[self.required(elem, "id")] = float(self.required(elem, "length"))
         elif elem.tag == "tlLogic":
             self.current_tl = None
         elif elem.tag == "connection" and elem.get("tl") is not None:
@@ -82,7 +91,7 @@ class _Parser:
 
     def connection(self, elem: ET.Element) -> None:
         lane = f"{elem.get('from')}_{elem.get('fromLane')}"
-        tl, index = elem.get("tl"), int(elem.get("linkIndex"))
+        tl, index = self.required(elem, "tl"), int(self.required(elem, "linkIndex"))
         slot = self.links.setdefault(tl, {})
         if slot.setdefault(index, lane) != lane:
             if not self.any_network:
@@ -92,7 +101,7 @@ class _Parser:
             if lane not in extra:
                 extra.append(lane)
         self.outs.setdefault(tl, {})[index] = f"{elem.get('to')}_{elem.get('toLane')}"
-        self.link_edges.setdefault(tl, set()).add(elem.get("from"))
+        self.link_edges.setdefault(tl, set()).add(self.required(elem, "from"))
 
     def facts(self) -> NetFacts:
         if not self.links:

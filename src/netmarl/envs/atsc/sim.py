@@ -360,6 +360,7 @@ class SumoCopy:
         if cfg.clip_wait is not None:
             wait = np.clip(wait, 0.0, cfg.clip_wait)
         both = np.concatenate([wave, wait, np.zeros((len(wave), 1))], axis=1)  # [N, 2S+1]
+        assert self.obs_index is not None  # built whenever the wait entries are on
         return np.take_along_axis(both, self.obs_index, axis=1)
 
     # ------------------------------------------------------------------ recording
@@ -394,10 +395,11 @@ class SumoCopy:
             if el.tag == "tripinfo":
                 self.trips.append({
                     "copy": self.copy_index, "episode_seed": self.seed, "id": el.get("id"),
-                    "depart_sec": float(el.get("depart")), "arrival_sec": float(el.get("arrival")),
-                    "duration_sec": float(el.get("duration")),
-                    "wait_step": int(el.get("waitingCount")),
-                    "wait_sec": float(el.get("waitingTime"))})
+                    "depart_sec": float(el.attrib["depart"]),
+                    "arrival_sec": float(el.attrib["arrival"]),
+                    "duration_sec": float(el.attrib["duration"]),
+                    "wait_step": int(el.attrib["waitingCount"]),
+                    "wait_sec": float(el.attrib["waitingTime"])})
                 el.clear()
         path.unlink()
 

@@ -205,7 +205,8 @@ class WorkerPool:
 
     def __init__(self, kwargs_list: Sequence[dict[str, Any]], timeout: float):
         self.timeout = timeout
-        self.procs, self.conns = [], []
+        self.procs: list[subprocess.Popen] = []
+        self.conns: list[Connection] = []
         self.seeds = [None] * len(kwargs_list)
         self._finalizer = weakref.finalize(self, _shutdown, self.procs, self.conns)
         for b, kw in enumerate(kwargs_list):
