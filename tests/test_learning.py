@@ -38,7 +38,7 @@ def test_beats_random_policy_by_a_wide_margin(algo):
         trainer.iteration()
         if trainer.env_steps >= next_eval:
             next_eval += 20_000
-            results = run_episodes(trainer.policy, env, SEEDS, greedy=True)
+            results = run_episodes(trainer.policy, env, SEEDS, read_out="greedy")
             evaluations.append(np.mean([r.mean_reward for r in results]))
     baseline = random_policy_reward()  # about -1300 per step
     assert len(evaluations) == 3

@@ -157,12 +157,13 @@ def test_play_samples_when_asked_and_takes_the_arg_max_by_default():
         results, _, _ = play(policy, "cacc_catchup", {}, seeds, None, False, **kw)
         return [r.mean_reward for r in results]
 
-    assert rewards() == rewards(greedy=True)  # CACC: arg-max (docs/algorithms.md, "Evaluation")
-    sampled = rewards(greedy=False, generator=torch.Generator().manual_seed(0))
-    assert sampled == rewards(greedy=False, generator=torch.Generator().manual_seed(0))
+    # CACC: arg-max (docs/algorithms.md, "Evaluation")
+    assert rewards() == rewards(read_out="greedy")
+    sampled = rewards(read_out="sampled", generator=torch.Generator().manual_seed(0))
+    assert sampled == rewards(read_out="sampled", generator=torch.Generator().manual_seed(0))
     assert sampled != rewards()
-    mixed = rewards(mixed=True)  # deterministic, and neither of the others
-    assert mixed == rewards(mixed=True) and mixed != rewards() and mixed != sampled
+    mixed = rewards(read_out="mixed")  # deterministic, and neither of the others
+    assert mixed == rewards(read_out="mixed") and mixed != rewards() and mixed != sampled
 
 
 def test_a_mixed_policy_controller_acts_with_its_distribution():
@@ -173,10 +174,12 @@ def test_a_mixed_policy_controller_acts_with_its_distribution():
     env = make("cacc_catchup", num_envs=3)
     policy = build_policy("neurcomm", env.spec, env.graph, seed=1).eval()
     obs = env.reset(seed=[1, 2, 3])
-    mixed = PolicyController(policy, env.spec, 3, greedy=False, mixed=True).act(obs)
-    greedy = PolicyController(policy, env.spec, 3, greedy=True).act(obs)
+    mixed = PolicyController(policy, env.spec, 3, "mixed").act(obs)
+    greedy = PolicyController(policy, env.spec, 3, "greedy").act(obs)
     assert mixed.shape == (3, 8, 4) and np.allclose(mixed.sum(axis=-1), 1.0)
     np.testing.assert_array_equal(mixed.argmax(axis=-1), greedy)
+    with pytest.raises(ValueError, match="read-out 'argmax'; valid: greedy, sampled, mixed"):
+        PolicyController(policy, env.spec, 3, "argmax")
 
 
 @pytest.fixture
@@ -413,3 +416,28 @@ def test_an_evaluation_under_changed_conditions_differs_and_is_filed_apart(train
     evaluate(trained_run, seeds, env_overrides={"initial_low": 3.0})
     with pytest.raises(ValueError, match="holds an evaluation under other overrides"):
         evaluate(trained_run, seeds, env_overrides={"initial_low": 2.0}, name="initial_low=3")
+
+
+def test_the_read_out_flag_chooses_the_headline_and_cacc_plays_the_other_two(tmp_path):
+    from netmarl.cli import READ_OUT_CHOICES
+    from netmarl.rollout import READ_OUTS
+
+    assert READ_OUT_CHOICES == READ_OUTS
+    run = tmp_path / "run"
+    assert main(["train", "--scenario", "cacc_catchup", "--algo", "ia2c", "--steps", "120",
+                 "--set", "env.episode_seconds=6", "--set", "a2c.batch_size=30",
+                 "--no-progress", "--run-dir", str(run)]) == 0
+
+    def summary(*flag):
+        assert main(["evaluate", str(run), "--episodes", "2", *flag]) == 0
+        return json.loads((run / "eval" / "summary.json").read_text())
+
+    default, sampled = summary(), summary("--read-out", "sampled")
+    assert default["read_out"] == "greedy" and "greedy_mean_reward" not in default
+    assert sampled["read_out"] == "sampled" and "sampled_mean_reward" not in sampled
+    # the same episodes, filed under the other read-out's keys
+    assert sampled["mean_reward"] == default["sampled_mean_reward"]
+    assert sampled["greedy_mean_reward"] == default["mean_reward"]
+    assert sampled["mixed_mean_reward"] == default["mixed_mean_reward"]
+    assert main(["evaluate", "--controller", "ovm_0", "--scenario", "cacc_catchup",
+                 "--read-out", "mixed"]) == 2

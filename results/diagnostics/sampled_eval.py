@@ -41,7 +41,7 @@ def sampled_mean_reward(run_dir: Path) -> tuple[float, int]:
         return policy.eval()
 
     results, _, _ = play(frozen_policy, cfg.scenario, cfg.env, DEFAULT_SEEDS, None, False,
-                         torch.Generator().manual_seed(0), greedy=False)
+                         torch.Generator().manual_seed(0), read_out="sampled")
     return (float(np.mean([r.mean_reward for r in results])),
             int(sum(r.collided for r in results)))
 

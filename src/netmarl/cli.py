@@ -127,11 +127,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     summary, folder = _evaluation(args, seeds)
     extra = "".join(f", {k} {summary[k]:.2f}" for k in
                     ("avg_queue_length", "avg_speed_mps", "trip_delay_s") if k in summary)
-    if "sampled_mean_reward" in summary:
-        extra += f" (sampled actions: {summary['sampled_mean_reward']:.2f}"
-        if "mixed_mean_reward" in summary:
-            extra += f", mixed: {summary['mixed_mean_reward']:.2f}"
-        extra += ")"
+    others = [f"{r} {summary[f'{r}_mean_reward']:.2f}" for r in READ_OUT_CHOICES
+              if f"{r}_mean_reward" in summary]
+    if others:
+        extra += f" (other read-outs: {', '.join(others)})"
     where = (f" of {Path(summary['checkpoint']).name} (step {summary['trained_steps']:,})"
              if "checkpoint" in summary else "")
     if args.controller:
@@ -143,6 +142,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
             where = (f" ({REGIONS[summary['region']]}, (alpha, beta) = "
                      f"{_pairs_text(summary['gains'])})")
+    if "read_out" in summary:
+        where += f", {summary['read_out']}"
     print(f"{summary['scenario']} {summary['algo']}{where}: mean reward per step "
           f"{summary['mean_reward']:.2f} +- {summary['std_reward']:.2f} over "
           f"{summary['episodes']} episodes{extra} -> {folder}")
@@ -164,6 +165,8 @@ def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, A
     pairs = _overrides(args.set)
     if args.controller and args.device is not None:
         raise ValueError("--device places a trained run's networks; a --controller has none")
+    if args.controller and args.read_out is not None:
+        raise ValueError("--read-out chooses how a trained policy acts; a --controller has none")
     if args.gains and args.controller != "linear":
         raise ValueError("--gains is for --controller linear")
     if args.run_dir and args.scenario:
@@ -188,7 +191,8 @@ def _evaluation(args: argparse.Namespace, seeds: list[int]) -> tuple[dict[str, A
         parent = controller_run_dir(args.root, scenario, method, base)
     else:
         summary = evaluate(args.run_dir, seeds, num_envs=args.envs, checkpoint=args.checkpoint,
-                           env_overrides=changes, name=args.name, device=args.device or "cpu")
+                           env_overrides=changes, name=args.name, device=args.device or "cpu",
+                           read_out=args.read_out)
         parent = Path(args.run_dir)
     condition = summary.get("condition")
     folder = parent / CONDITIONS_DIR / str(condition) if condition else parent / "eval"
@@ -238,6 +242,9 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "scenarios": _cmd_scenarios, "algorithms": _cmd_algorithms, "train": _cmd_train,
     "evaluate": _cmd_evaluate, "tune-linear": _cmd_tune_linear}
 
+
+#: the choices of ``evaluate --read-out`` (netmarl.rollout.READ_OUTS, without importing torch)
+READ_OUT_CHOICES = ("greedy", "sampled", "mixed")
 
 #: the choices of ``--device`` (the ``device`` key of a run config)
 DEVICES = ("cpu", "cuda", "auto")
@@ -298,6 +305,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--device", choices=DEVICES,
                     help="where the trained policy acts: cpu (default), cuda or auto; CACC with "
                     "env.backend=torch runs its platoons there too")
+    ev.add_argument("--read-out", choices=READ_OUT_CHOICES,
+                    help="how the trained policy acts for mean_reward: greedy (the arg-max, "
+                    "CACC's default), sampled (ATSC's default) or mixed (its distribution as "
+                    "expected OVM gains, CACC only); summary.json records it as read_out, and "
+                    "CACC plays the other two beside it (<read_out>_mean_reward)")
     ev.add_argument("--controller", help="evaluate a non-learning baseline instead of a run: "
                     "greedy, fixed_time, max_pressure (ATSC), ovm_0..ovm_3 (CACC constant OVM "
                     "level), linear (CACC constant gains from `netmarl tune-linear`)")

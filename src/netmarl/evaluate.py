@@ -4,16 +4,17 @@
 ``evaluate(run_dir)`` loads the run's config and newest checkpoint (refusing a checkpoint of
 another scenario, algorithm, protocol setting or model size), plays one test-mode episode
 per seed (default 2000, 2010, ..., 2490: the reference's 50 evaluation seeds), CACC with arg-max
-actions and ATSC with sampled actions (the reference's on-policy test policy), and writes to
-``<run_dir>/eval/``:
+actions and ATSC with sampled actions (the reference's on-policy test policy; ``read_out``
+chooses another), and writes to ``<run_dir>/eval/``:
 
 * ``episodes.csv``: one row per episode (seed, steps, mean and std of the global reward per step,
   collision flag);
-* ``summary.json``: mean and std over episodes of the per-step global reward (Table 1's R-bar),
-  for CACC also the same policy's sampled and mixed read-outs on the same seeds
-  (``sampled_*``, ``mixed_*``), and for ATSC the time-averaged queue, speed and intersection
-  delay and the mean trip delay (Table 2); and what was evaluated: the checkpoint's path,
-  its step (``trained_steps``) and its SHA-256 (``checkpoint_sha256``);
+* ``summary.json``: mean and std over episodes of the per-step global reward (Table 1's R-bar)
+  and the read-out that gave them (``read_out``); for CACC also the same policy's other
+  read-outs on the same seeds (``sampled_*``, ``mixed_*`` beside the arg-max); for ATSC the
+  time-averaged queue, speed and intersection delay and the mean trip delay (Table 2); and
+  what was evaluated: the checkpoint's path, its step (``trained_steps``) and its SHA-256
+  (``checkpoint_sha256``);
 * CACC ``traffic.csv``: headway, speed and acceleration of every vehicle at every step; ATSC
   ``traffic.csv`` (per simulated second) and ``trip.csv`` (per finished trip); columns in
   docs/environments.md, "CACC: recorded metrics" and "ATSC: recorded metrics".
@@ -43,7 +44,7 @@ import netmarl
 from netmarl.config import build
 from netmarl.envs import env_config, make, scenario_entry, scenario_family
 from netmarl.envs.hold import HeldActions
-from netmarl.rollout import EpisodeResult, run_episodes
+from netmarl.rollout import READ_OUTS, EpisodeResult, ReadOut, run_episodes
 
 __all__ = ["evaluate", "parse_seeds", "DEFAULT_SEEDS", "write_rows", "check_evaluation",
            "read_evaluation", "EvaluationError", "CONDITIONS_DIR", "condition_name",
@@ -239,7 +240,8 @@ def file_sha256(path: Path) -> str:
 def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
              num_envs: int | None = None, checkpoint: str | None = None,
              record: bool = True, env_overrides: Mapping[str, Any] | None = None,
-             name: str | None = None, device: str = "cpu") -> dict[str, Any]:
+             name: str | None = None, device: str = "cpu",
+             read_out: ReadOut | None = None) -> dict[str, Any]:
     """Evaluate the run in ``run_dir`` on ``seeds``; returns (and writes) the summary.
 
     Args:
@@ -255,16 +257,24 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
         name: the condition's folder name (default: :func:`condition_name` of the overrides).
         device: where the policy acts (``cpu``, ``cuda`` or ``auto``), a torch-native
             simulator too; the sampling stream stays the CPU's, as in training.
+        read_out: how the policy acts for ``mean_reward`` (:data:`~netmarl.rollout.ReadOut`;
+            default the scenario's, greedy for CACC and sampled for ATSC), recorded as
+            ``read_out``. CACC also plays the other two read-outs, as ``<read_out>_*`` keys.
 
     Raises:
         ConfigError: ``cuda`` without a CUDA device (one line), before anything is read.
+        ValueError: an unknown ``read_out``.
     """
     from netmarl.runconfig import make_policy, resolve_device
     from netmarl.train import load_policy_state
 
+    if read_out is not None and read_out not in READ_OUTS:
+        raise ValueError(f"unknown read-out {read_out!r}; valid: {', '.join(READ_OUTS)}")
     where = resolve_device(device)
     run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
-    platoon = scenario_entry(cfg.scenario).records == "platoon"
+    entry = scenario_entry(cfg.scenario)
+    platoon = entry.records == "platoon"
+    headline = read_out or cast(ReadOut, entry.eval_actions)
     settings, eval_dir = cfg.env, run.eval_dir
     condition: dict[str, Any] = {}
     if env_overrides or name is not None:
@@ -278,21 +288,20 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     generator = torch.Generator().manual_seed(0)  # the reference evaluates with torch seed 0
     t0 = time.perf_counter()
     results, traffic, trips = play(frozen_policy, cfg.scenario, settings, seeds, num_envs,
-                                   record, generator, decision_interval=cfg.decision_interval,
-                                   device=where)
+                                   record, generator, headline, cfg.decision_interval, where)
     meta = {"scenario": cfg.scenario, "algo": cfg.algo, "seed": cfg.seed,
             "trained_steps": trained_steps, "checkpoint": str(source),
             "checkpoint_sha256": file_sha256(source), **network_files(cfg.scenario, settings),
-            "decision_interval": cfg.decision_interval, **condition}
-    if platoon:  # the same policy sampled (torch seed 0) and mixed, beside the arg-max
-        for name, how in (("sampled", {"greedy": False}), ("mixed", {"mixed": True})):
+            "decision_interval": cfg.decision_interval, "read_out": headline, **condition}
+    if platoon:  # the same policy's other read-outs (sampled with torch seed 0) beside it
+        for other_read_out in (r for r in READ_OUTS if r != headline):
             other, _, _ = play(frozen_policy, cfg.scenario, settings, seeds, num_envs, False,
-                               torch.Generator().manual_seed(0),
-                               decision_interval=cfg.decision_interval, device=where, **how)
+                               torch.Generator().manual_seed(0), other_read_out,
+                               cfg.decision_interval, where)
             means = np.array([r.mean_reward for r in other])
-            meta.update({f"{name}_mean_reward": float(means.mean()),
-                         f"{name}_std_reward": float(means.std()),
-                         f"{name}_collisions": int(sum(r.collided for r in other))})
+            meta.update({f"{other_read_out}_mean_reward": float(means.mean()),
+                         f"{other_read_out}_std_reward": float(means.std()),
+                         f"{other_read_out}_collisions": int(sum(r.collided for r in other))})
     return write_evaluation(eval_dir, meta, settings, results, traffic, trips,
                             platoon and record, time.perf_counter() - t0)
 
@@ -417,22 +426,23 @@ def check_same_spaces(cfg: Any, env_overrides: Mapping[str, Any]) -> dict[str, A
 
 def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequence[int],
          num_envs: int | None, record: bool, generator: torch.Generator | None = None,
-         greedy: bool | None = None, decision_interval: int = 1, mixed: bool = False,
+         read_out: ReadOut | None = None, decision_interval: int = 1,
          device: torch.device | None = None
          ) -> tuple[list[EpisodeResult], list[dict[str, Any]], list[dict[str, Any]]]:
     """Episodes of ``actor`` (a policy, a controller or a factory ``env -> controller``) on
     ``seeds``, chunked over ``num_envs`` copies; returns results and ATSC traffic / trip rows.
 
-    ``greedy``: arg-max actions (True) or sampled (False); default the reference's choice,
-    arg-max for CACC and sampled for ATSC (docs/algorithms.md, "Evaluation"). ``mixed``: a
-    policy acts with its whole distribution as a mixed action (CACC's expected OVM gains).
+    ``read_out``: how a policy acts (:data:`~netmarl.rollout.ReadOut`: ``greedy``, ``sampled``
+    or ``mixed``, the last CACC's expected OVM gains); default the reference's choice, the
+    arg-max for CACC and sampled for ATSC (docs/algorithms.md, "Evaluation").
     ``decision_interval``: hold every action that many control steps, as the policy was
     trained (:mod:`netmarl.envs.hold`); recorded series then have one frame per decision.
     ``device``: where a torch-native simulator keeps its state (default: the CPU).
     """
     entry = scenario_entry(scenario)
     platoon = entry.records == "platoon"
-    greedy = entry.eval_actions == "argmax" if greedy is None else greedy
+    if read_out is None:
+        read_out = cast(ReadOut, entry.eval_actions)  # the registry holds greedy or sampled
     # platoons are cheap numpy copies, evaluated all at once; a SUMO copy per seed is not
     B = num_envs or (min(len(seeds), 64) if entry.simulator == "numpy" else 1)
     opts = dict(env_overrides)
@@ -449,9 +459,8 @@ def play(actor: Any, scenario: str, env_overrides: dict[str, Any], seeds: Sequen
             chunk = list(seeds[i:i + B])
             n_real = len(chunk)
             chunk += [chunk[-1]] * (B - n_real)  # pad the last chunk, drop the extras
-            res = run_episodes(actor, env, chunk, greedy=greedy, generator=generator,
-                               record=_cacc_frame if (platoon and record) else None,
-                               mixed=mixed)
+            res = run_episodes(actor, env, chunk, read_out, generator,
+                               record=_cacc_frame if (platoon and record) else None)
             results += res[:n_real]
             if not platoon and record:
                 recs = cast(Any, env).pop_records()  # an ATSC env, perhaps held

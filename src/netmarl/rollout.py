@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 import torch
@@ -17,8 +17,14 @@ import torch
 from netmarl.algos.policy import NetworkedPolicy
 from netmarl.envs.base import Array, BatchedEnv, EnvSpec
 
-__all__ = ["EpisodeResult", "Controller", "PolicyController", "run_episodes",
-           "uniform_fingerprints"]
+__all__ = ["ReadOut", "READ_OUTS", "EpisodeResult", "Controller", "PolicyController",
+           "run_episodes", "uniform_fingerprints"]
+
+#: How a trained policy turns its distribution into actions: ``greedy`` the arg-max, ``sampled``
+#: a draw from it, ``mixed`` the whole distribution ``[B, N, A]`` as a mixed action, for an env
+#: that applies its expected effect (CACC: :func:`netmarl.envs.cacc.action_gains`).
+ReadOut = Literal["greedy", "sampled", "mixed"]
+READ_OUTS: tuple[ReadOut, ...] = get_args(ReadOut)
 
 
 def uniform_fingerprints(spec: EnvSpec, num_envs: int) -> torch.Tensor:
@@ -53,15 +59,18 @@ class PolicyController:
     """A trained policy behind the :class:`Controller` interface: keeps each copy's LSTM state
     and fingerprints, and restarts them where an episode ends.
 
-    Acts with the arg-max (``greedy``), a sampled action, or (``mixed``) the policy's whole
-    distribution ``[B, N, A]`` as a mixed action, for an env that applies its expected effect
-    (CACC: :func:`netmarl.envs.cacc.action_gains`); deterministic like the arg-max.
+    ``read_out`` (:data:`ReadOut`): the arg-max, a sampled action (drawn with ``generator``),
+    or the policy's whole distribution as a mixed action, deterministic like the arg-max.
+
+    Raises:
+        ValueError: ``read_out`` is none of :data:`READ_OUTS`.
     """
 
-    def __init__(self, policy: NetworkedPolicy, spec: EnvSpec, num_envs: int, greedy: bool,
-                 generator: torch.Generator | None = None, mixed: bool = False):
-        self.policy, self.greedy, self.generator = policy, greedy or mixed, generator
-        self.mixed = mixed
+    def __init__(self, policy: NetworkedPolicy, spec: EnvSpec, num_envs: int,
+                 read_out: ReadOut = "greedy", generator: torch.Generator | None = None):
+        if read_out not in READ_OUTS:
+            raise ValueError(f"unknown read-out {read_out!r}; valid: {', '.join(READ_OUTS)}")
+        self.policy, self.read_out, self.generator = policy, read_out, generator
         self.device = policy.ctx.device
         self.uniform = uniform_fingerprints(spec, num_envs).to(self.device)  # [B, N, A]
         self.reset()
@@ -78,10 +87,10 @@ class PolicyController:
         tensors = isinstance(obs, torch.Tensor)
         x = obs if tensors else torch.from_numpy(obs)
         out = self.policy.act(x.to(self.device), self.fp, self.first, self.state,
-                              self.generator, greedy=self.greedy)
+                              self.generator, greedy=self.read_out != "sampled")
         self.state, self.fp = out.state, out.probs
         self.first = torch.zeros_like(self.first)
-        actions = out.probs if self.mixed else out.actions  # [B, N, A] or [B, N]
+        actions = out.probs if self.read_out == "mixed" else out.actions  # [B, N, A] or [B, N]
         return actions if tensors else actions.cpu().numpy()
 
     def episodes_ended(self, done: Any) -> None:
@@ -92,14 +101,13 @@ class PolicyController:
 
 
 def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Sequence[int],
-                 greedy: bool = True, generator: torch.Generator | None = None,
-                 record: Callable[[BatchedEnv], dict[str, np.ndarray]] | None = None,
-                 mixed: bool = False) -> list[EpisodeResult]:
+                 read_out: ReadOut = "greedy", generator: torch.Generator | None = None,
+                 record: Callable[[BatchedEnv], dict[str, np.ndarray]] | None = None
+                 ) -> list[EpisodeResult]:
     """Run one episode per copy with the given seeds (``len(seeds) == env.num_envs``).
 
-    ``actor`` is a trained policy (arg-max actions if ``greedy``, else sampled with
-    ``generator``; its distribution as a mixed action if ``mixed``, see
-    :class:`PolicyController`) or a :class:`Controller`. Copies that finish early keep being
+    ``actor`` is a trained policy, acting by ``read_out`` (sampled with ``generator``; see
+    :class:`PolicyController`), or a :class:`Controller`. Copies that finish early keep being
     stepped (auto-reset) but only their first episode is kept. ``record(env)``, if given, is
     called at the start and after every step and its arrays (each ``[B, ...]``) are stacked per
     copy into ``EpisodeResult.series``.
@@ -108,7 +116,7 @@ def run_episodes(actor: NetworkedPolicy | Controller, env: BatchedEnv, seeds: Se
     if len(seeds) != B:
         raise ValueError(f"run_episodes needs {B} seeds, got {len(seeds)}")
     if isinstance(actor, NetworkedPolicy):
-        actor = PolicyController(actor, env.spec, B, greedy, generator, mixed)
+        actor = PolicyController(actor, env.spec, B, read_out, generator)
     actor.reset()
     obs = env.reset(seed=list(seeds))
     rewards: list[np.ndarray] = []

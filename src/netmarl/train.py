@@ -343,7 +343,7 @@ class Trainer:
         seeds = [row["seed"] for row in ended]
         env = make_env(self.config, len(seeds), "test", self.device)
         try:
-            results = run_episodes(self.policy, env, seeds, greedy=True)
+            results = run_episodes(self.policy, env, seeds, read_out="greedy")
         finally:
             env.close()
         for row, res in zip(ended, results):

@@ -31,8 +31,9 @@ class ScenarioEntry:
         config: ``"module:function"`` validating overrides into the typed config, without
             starting anything.
         family: ``"cacc"`` (platoons) or ``"atsc"`` (traffic signals).
-        eval_actions: how a trained policy acts in evaluation by default: ``"argmax"`` (the
-            reference's CACC protocol) or ``"sampled"`` (its ATSC one).
+        eval_actions: how a trained policy acts in evaluation by default, one read-out of
+            :data:`netmarl.rollout.ReadOut`: ``"greedy"`` (the arg-max, the reference's CACC
+            protocol) or ``"sampled"`` (its ATSC one).
         records: what evaluation records: ``"platoon"`` (headway, speed and acceleration of
             every vehicle per step) or ``"traffic"`` (queues, delays and trips per second).
         agents, obs_sizes, action_sizes, episode, simulator, description: the printed facts.
@@ -52,7 +53,7 @@ class ScenarioEntry:
 
 
 _CACC = dict(factory="netmarl.envs.cacc_factory:make_cacc", config="netmarl.envs.cacc:cacc_config",
-             family="cacc", eval_actions="argmax", records="platoon")
+             family="cacc", eval_actions="greedy", records="platoon")
 _ATSC = dict(factory="netmarl.envs.atsc:make_atsc", config="netmarl.envs.atsc:atsc_config",
              family="atsc", eval_actions="sampled", records="traffic")
 
