@@ -121,8 +121,8 @@ def test_imagination_gradients_reach_the_right_modules():
         next_obs = torch.randn(T, B, N, 3)
         done = torch.zeros(T, B, dtype=torch.bool)
 
-    loss, _ = proto.auxiliary_loss(out.aux, B_)
-    loss.backward(retain_graph=True)
+    terms, _ = proto.auxiliary_loss(out.aux, B_)
+    terms["imag_loss"].backward(retain_graph=True)
     i = 2
     for layer in (proto.world_1, proto.world_2, proto.abstract, proto.state_encoder,
                   proto.target_encoder):
@@ -137,7 +137,7 @@ def test_imagination_gradients_reach_the_right_modules():
     detached = build_policy("imagcomm", spec_for(graph), graph, hidden=8, seed=0,
                             options={"detach_target": True})
     out = detached.unroll(obs, fp, first, detached.initial_state(B))
-    detached.protocol.auxiliary_loss(out.aux, B_)[0].backward()
+    detached.protocol.auxiliary_loss(out.aux, B_)[0]["imag_loss"].backward()
     assert detached.protocol.target_encoder.weight.grad is None
 
 
@@ -379,8 +379,8 @@ def test_abstract_target_is_the_next_abstract_state_without_gradient():
     h_prev = out.hidden.view(4, 4, 2, 8)[:, u - 1]
     want = torch.tanh(proto.abstract(torch.cat([e_s, h_prev], dim=-1)))
     torch.testing.assert_close(targets[:, u - 1], want.detach())
-    loss, logs = proto.auxiliary_loss(out.aux, batch)
-    loss.backward()
+    terms, logs = proto.auxiliary_loss(out.aux, batch)
+    terms["imag_loss"].backward()
     assert proto.world_2.weight.grad.abs().sum() > 0  # the predictions are trained
 
 

@@ -141,3 +141,28 @@ def test_a_run_written_with_the_old_keys_resumes(tmp_path):
     newest = RunDir(tmp_path / "run").load_latest_valid()
     assert newest is not None and newest.state["counters"]["env_steps"] == 24  # it trained on
     assert yaml.safe_load(path.read_text())["learner"] == "ppo"  # rewritten in the new keys
+
+
+def test_protocols_name_their_metrics_and_the_trainer_logs_what_it_is_given():
+    from pathlib import Path
+
+    from netmarl.algos import algorithm_names, protocol_class, protocol_metrics
+    from netmarl.train import train_fields
+
+    # the layout every run's train.csv has had, so that older runs resume and read the same
+    assert train_fields() == [
+        "episode", "env_steps", "updates", "seed", "episode_steps", "train_reward",
+        "train_reward_std", "test_reward", "test_reward_std", "collided", "policy_loss",
+        "value_loss", "entropy_loss", "entropy", "imag_loss", "imag_rmse", "imag_target_var",
+        "grad_norm", "lr", "steps_per_s", "wall_s", "env_restarts"]
+    for algo in algorithm_names():
+        metrics = protocol_class(algo).metrics
+        if metrics:  # each declared column is a value the protocol's update really logs
+            tr = Trainer(resolve_config("cacc_catchup", algo, SMALL))
+            tr.iteration()
+            assert set(metrics) <= set(tr._loss_columns())
+    # the generic trainer and update rules name no protocol's metric
+    src = Path(learners.__file__).parent
+    for path in [src.parent / "train.py", *src.glob("*.py")]:
+        text = path.read_text(encoding="utf-8")
+        assert not [m for m in protocol_metrics() if m in text], path

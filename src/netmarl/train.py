@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from netmarl.algos import protocol_metrics
 from netmarl.algos.policy import Evaluated, State
 from netmarl.envs.base import SimulatorError
 from netmarl.learners import RolloutBuffer
@@ -38,13 +39,21 @@ from netmarl.runconfig import (
 )
 from netmarl.runs import CheckpointError, CsvLog, RunDir, RunDirError, ScalarLog, upgrade_csv_header
 
-__all__ = ["Trainer", "train", "TrainingInterrupted", "load_policy_state", "TRAIN_FIELDS"]
+__all__ = ["Trainer", "train", "TrainingInterrupted", "load_policy_state", "train_fields"]
 
-#: columns of train.csv, one row per finished training episode
-TRAIN_FIELDS = ["episode", "env_steps", "updates", "seed", "episode_steps", "train_reward",
-                "train_reward_std", "test_reward", "test_reward_std", "collided", "policy_loss",
-                "value_loss", "entropy_loss", "entropy", "imag_loss", "imag_rmse",
-                "imag_target_var", "grad_norm", "lr", "steps_per_s", "wall_s", "env_restarts"]
+#: the learner's columns of train.csv before and after the protocols' own (protocol_metrics)
+LOSS_COLUMNS = ("policy_loss", "value_loss", "entropy_loss", "entropy")
+UPDATE_COLUMNS = ("grad_norm", "lr")
+
+
+def train_fields() -> list[str]:
+    """The columns of ``train.csv``, one row per finished training episode: the episode's
+    counters and rewards, the learner's losses, every registered protocol's metrics
+    (:func:`netmarl.algos.protocol_metrics`; empty in a run of another protocol), and the
+    update's gradient norm, rate and timing."""
+    return ["episode", "env_steps", "updates", "seed", "episode_steps", "train_reward",
+            "train_reward_std", "test_reward", "test_reward_std", "collided", *LOSS_COLUMNS,
+            *protocol_metrics(), *UPDATE_COLUMNS, "steps_per_s", "wall_s", "env_restarts"]
 
 
 def _to_tensors(value: Any) -> Any:
@@ -332,8 +341,8 @@ class Trainer:
         self._start_rollout(seeds)
 
     def _loss_columns(self) -> dict[str, float]:
-        keys = ["policy_loss", "value_loss", "entropy_loss", "entropy", "imag_loss",
-                "imag_rmse", "imag_target_var", "grad_norm", "lr"]
+        """The last update's ``train.csv`` entries: the learner's and the protocol's own."""
+        keys = (*LOSS_COLUMNS, *self.policy.protocol.metrics, *UPDATE_COLUMNS)
         return {k: self._last_logs[k] for k in keys if k in self._last_logs}
 
     def _test_episodes(self, ended: list[dict[str, Any]]) -> None:
@@ -522,8 +531,9 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
             if not resumed:
                 print(f"netmarl train: new run in {run.path} ({_budget_text(trainer)})")
             run.write_config(data)
-            upgrade_csv_header(run.train_csv, TRAIN_FIELDS)
-            csv = CsvLog.resume(run.train_csv, TRAIN_FIELDS, keep_until=trainer.episodes)
+            fields = train_fields()
+            upgrade_csv_header(run.train_csv, fields)
+            csv = CsvLog.resume(run.train_csv, fields, keep_until=trainer.episodes)
             tb = ScalarLog(run.tb_dir, purge_step=trainer.env_steps if resumed else None)
             try:
                 _loop(trainer, run, csv, tb, stop_after_updates, stop)

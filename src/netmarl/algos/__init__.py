@@ -24,7 +24,8 @@ from netmarl.config import StrictModel, build
 from netmarl.envs.base import EnvSpec
 from netmarl.graph import AgentGraph
 
-__all__ = ["ALGORITHMS", "ModelConfig", "protocol_class", "build_policy", "algorithm_names"]
+__all__ = ["ALGORITHMS", "ModelConfig", "protocol_class", "protocol_metrics", "build_policy",
+           "algorithm_names"]
 
 #: algorithm key -> "module:class" of its protocol (imported on first use)
 ALGORITHMS: dict[str, str] = {
@@ -63,6 +64,14 @@ def protocol_class(algo: str) -> type[CommProtocol]:
         raise ValueError(f"unknown algorithm {algo!r}; valid algorithms: {', '.join(ALGORITHMS)}")
     module, name = ALGORITHMS[algo].split(":")
     return getattr(importlib.import_module(module), name)
+
+
+def protocol_metrics() -> tuple[str, ...]:
+    """Every registered protocol's :attr:`~netmarl.algos.base.CommProtocol.metrics`, in
+    registry order without repeats: the protocols' ``train.csv`` columns, the same for every
+    run so that runs of different protocols read alike."""
+    names = (m for algo in ALGORITHMS for m in protocol_class(algo).metrics)
+    return tuple(dict.fromkeys(names))
 
 
 def build_policy(algo: str, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,

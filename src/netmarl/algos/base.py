@@ -176,6 +176,9 @@ class CommProtocol(nn.Module):
     combine: ClassVar[str] = "concat"
     #: hop radius of the communication graph this protocol wants (NeurComm-2Hop: 2)
     hops: ClassVar[int] = 1
+    #: the ``train.csv`` columns this protocol adds: names of its :meth:`auxiliary_loss` terms
+    #: and logs (TensorBoard shows every log; the trainer names none of them itself)
+    metrics: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, ctx: ProtocolContext, options: StrictModel):
         super().__init__()
@@ -219,15 +222,17 @@ class CommProtocol(nn.Module):
         raise NotImplementedError
 
     def auxiliary_loss(self, aux: dict[str, torch.Tensor], batch: Any
-                       ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Extra loss terms (ImagComm's imagination loss) and scalar logs (0-d tensors, no
-        Python floats: the loss may run inside ``torch.compile``); zero for most protocols.
+                       ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """Extra loss terms by name (ImagComm's ``imag_loss``), added to the learner's, and
+        scalar logs; all 0-d tensors, no Python floats (the loss may run inside
+        ``torch.compile``). None for most protocols. Name in :attr:`metrics` those that
+        ``train.csv`` should keep.
 
         Args:
             aux: per-step auxiliary outputs of :meth:`message`, stacked over time ``[T, ...]``.
             batch: the rollout batch (:class:`netmarl.learners.Batch`).
         """
-        return torch.zeros((), device=self.ctx.device), {}
+        return {}, {}
 
     @torch.no_grad()
     def after_update(self, policy: nn.Module) -> None:

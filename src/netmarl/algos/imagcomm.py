@@ -80,6 +80,7 @@ class ImagCommOptions(StrictModel):
 class ImagComm(NeurComm):
     Options = ImagCommOptions
     options: ImagCommOptions
+    metrics = ("imag_loss", "imag_rmse", "imag_target_var")
     # the slow target weights (registered buffers, where target_ema > 0)
     _slow_state_weight: torch.Tensor
     _slow_state_bias: torch.Tensor
@@ -190,8 +191,9 @@ class ImagComm(NeurComm):
             getattr(self, f"_slow_{name}_bias").lerp_(layer.bias, 1.0 - tau)
 
     def auxiliary_loss(self, aux: dict[str, torch.Tensor], batch: Any
-                       ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """alpha * sum_i RMSE_i over every prediction whose target lies inside the batch."""
+                       ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """``imag_loss`` = alpha * sum_i RMSE_i over every prediction whose target lies inside
+        the batch; logs ``imag_rmse``, ``imag_sse`` and ``imag_target_var``."""
         preds = aux["imagined"]  # [T, k, N, B, F]
         targets = self.imagination_targets(batch, aux)  # [N, L, B, F]
         T = targets.shape[1]
@@ -216,7 +218,7 @@ class ImagComm(NeurComm):
                     "imag_sse": sq_sum.sum() / count.clamp(min=1).mean(),
                     "imag_target_var": targets.reshape(self.ctx.n_agents, -1,
                                                        targets.shape[-1]).var(dim=1).mean()}
-        return loss, logs
+        return {"imag_loss": loss}, logs
 
     @staticmethod
     def _valid_rows(done: torch.Tensor, tau: int) -> torch.Tensor:

@@ -319,9 +319,8 @@ class UpdateRule:
             .mean(dim=1).sum(),
             "entropy_loss": -entropy_coef * ev.entropy.mean(dim=1).sum(),
         }
-        aux_loss, aux_logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
-        if aux_loss.requires_grad:
-            terms["imag_loss"] = aux_loss
+        aux_terms, aux_logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
+        terms.update(aux_terms)  # the protocol's own loss terms, by the names it gives them
         logs.update(aux_logs)
         logs["entropy"] = ev.entropy.detach().mean()
         return terms, logs, final_state
