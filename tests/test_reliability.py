@@ -788,17 +788,17 @@ def test_a_second_stop_signal_exits_at_once(capsys):
 def test_a_full_disk_is_one_line_and_keeps_the_last_checkpoint(tmp_path, capsys, monkeypatch):
     import errno
 
-    import netmarl.runs as runs
+    import netmarl.runs.checkpoints as checkpoints
 
     path = tiny_run(tmp_path, steps=60)
-    real_write = runs._atomic_write
+    real_write = checkpoints.atomic_write
 
     def full_disk(target, write):
         if target.suffix == ".pt":
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real_write(target, write)
 
-    monkeypatch.setattr(runs, "_atomic_write", full_disk)
+    monkeypatch.setattr(checkpoints, "atomic_write", full_disk)
     code, _, err = run_cli(capsys, "train", *TINY, "--steps", "120", "--run-dir", str(path))
     assert_one_line_error(code, err, "cannot write", "ckpt_0000000120.pt",
                           "No space left on device", "the previous checkpoint is kept")

@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from netmarl import runs
+from netmarl.runs import checkpoints
 from netmarl.runs import (
     CheckpointError,
     CsvLog,
@@ -274,7 +275,7 @@ HOLDER = textwrap.dedent(
 
 
 def test_lock_held_by_another_process_then_killed(run: RunDir) -> None:
-    env = {**os.environ, "PYTHONPATH": str(Path(runs.__file__).parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(runs.__file__).parents[2])}
     child = subprocess.Popen(
         [sys.executable, "-c", HOLDER, str(run.path)], env=env, stdout=subprocess.PIPE, text=True
     )
@@ -334,11 +335,11 @@ def test_kill_9_during_checkpoint_writes_leaves_only_complete_files(run: RunDir,
     most ``keep + 1`` of them (a kill between the rename and the retention), and the next
     start (:meth:`RunDir.apply_retention`, called by every training start) prunes them back
     to ``keep`` and removes the torn write's temp file."""
-    env = {**os.environ, "PYTHONPATH": str(Path(runs.__file__).parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(runs.__file__).parents[2])}
     child = subprocess.run([sys.executable, "-c", KILLED_WRITER, str(run.path), moment],
                            env=env, timeout=120, capture_output=True, text=True)
     assert child.returncode == -signal.SIGKILL, child.stderr
-    assert [runs._checkpoint_step(p) for p in run.checkpoints()] == left
+    assert [checkpoints._checkpoint_step(p) for p in run.checkpoints()] == left
     assert len(run.checkpoints()) <= 3 + 1
     assert bool(list(run.checkpoint_dir.glob(".tmp-*"))) == (moment == "before-rename")
     for path in run.checkpoints():
@@ -348,7 +349,7 @@ def test_kill_9_during_checkpoint_writes_leaves_only_complete_files(run: RunDir,
     assert result is not None and result.skipped == ()
     with run.lock():
         run.apply_retention(keep=3)
-    assert [runs._checkpoint_step(p) for p in run.checkpoints()] == left[-3:]
+    assert [checkpoints._checkpoint_step(p) for p in run.checkpoints()] == left[-3:]
     assert not list(run.checkpoint_dir.glob(".tmp-*"))
 
 
