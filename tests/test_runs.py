@@ -15,7 +15,6 @@ import pytest
 import torch
 
 from netmarl import runs
-from netmarl.runs import checkpoints
 from netmarl.runs import (
     CheckpointError,
     CsvLog,
@@ -23,6 +22,7 @@ from netmarl.runs import (
     RunDirError,
     RunLockedError,
     ScalarLog,
+    checkpoints,
     resolve_under,
     rng_state,
     set_rng_state,
