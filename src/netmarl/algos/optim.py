@@ -26,7 +26,7 @@ value, while the reference sums many small per-agent tensors and loses about 6e-
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
-from typing import Literal
+from typing import Literal, overload
 
 import torch
 
@@ -53,8 +53,15 @@ class TF1RMSprop(torch.optim.Optimizer):
                 self.state[p]["square_avg"] = torch.ones_like(
                     p, memory_format=torch.preserve_format)
 
+    # torch.optim.Optimizer's two signatures: no closure gives None, a closure its loss
+    @overload
+    def step(self, closure: None = None) -> None: ...
+
+    @overload
+    def step(self, closure: Callable[[], float]) -> float: ...
+
     @torch.no_grad()
-    def step(self, closure: Callable[[], torch.Tensor] | None = None) -> torch.Tensor | None:
+    def step(self, closure: Callable[[], float] | None = None) -> float | None:
         loss = None
         if closure is not None:
             with torch.enable_grad():

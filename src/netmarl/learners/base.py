@@ -19,8 +19,10 @@ Nothing here depends on the communication protocol.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Iterator
+import operator
+from collections.abc import Callable, Iterator
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -114,11 +116,12 @@ class UpdateRule:
                                         alpha=config.rms_alpha, eps=config.rms_eps)
         device = next(policy.parameters()).device
         self.weights = spatial_weights(distances, config.coop_gamma).to(device)  # [N, N]
-        self._recompute_terms = None
+        self._recompute_terms: Callable[..., tuple[dict[str, torch.Tensor], dict[str, torch.Tensor],
+                                             State | None]] | None = None
         #: (h, c) after the last recomputed batch, detached, each [N, B, H] (None after an
         #: update on the rollout's own graph); the reference starts its next update there (Q2)
         self.recomputed_state: State | None = None
-        self._optimizer_step = self.optimizer.step
+        self._optimizer_step: Callable[[], object] = self.optimizer.step
         self._tensor_lr = False  # set by enable_compile
         # a 0-d tensor changed in place, so that a schedule does not recompile the loss
         self.entropy_coef = torch.tensor(float(config.entropy_coef))
@@ -207,7 +210,7 @@ class UpdateRule:
         for name, value in terms.items():
             if not torch.isfinite(value):
                 raise NumericalError(f"{name} is {value.item()} at env step {step}")
-        loss = sum(terms.values())
+        loss: torch.Tensor = functools.reduce(operator.add, terms.values())
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = clip_grad_norm(self.policy.parameters(), self.config.max_grad_norm)
@@ -313,9 +316,8 @@ class UpdateRule:
             .mean(dim=1).sum(),
             "entropy_loss": -entropy_coef * ev.entropy.mean(dim=1).sum(),
         }
-        aux_loss, aux_logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
-        if aux_loss.requires_grad:
-            terms["imag_loss"] = aux_loss
+        aux_terms, aux_logs = self.policy.protocol.auxiliary_loss(ev.aux, batch)
+        terms.update(aux_terms)  # the protocol's own loss terms, by the names it gives them
         logs.update(aux_logs)
         logs["entropy"] = ev.entropy.detach().mean()
         return terms, logs, final_state
