@@ -4,6 +4,7 @@ import csv
 import json
 import subprocess
 import sys
+from unittest.mock import ANY
 
 import numpy as np
 import pytest
@@ -428,11 +429,15 @@ def test_the_read_out_flag_chooses_the_headline_and_cacc_plays_the_other_two(tmp
                  "--set", "env.episode_seconds=6", "--set", "a2c.batch_size=30",
                  "--no-progress", "--run-dir", str(run)]) == 0
 
-    def summary(*flag):
+    def summary(*flag, folder="eval"):
         assert main(["evaluate", str(run), "--episodes", "2", *flag]) == 0
-        return json.loads((run / "eval" / "summary.json").read_text())
+        return json.loads((run / folder / "summary.json").read_text())
 
-    default, sampled = summary(), summary("--read-out", "sampled")
+    default = summary()
+    # another read-out than the scenario's is filed apart, never in the run's own eval/
+    sampled = summary("--read-out", "sampled", folder="conditions/read_out=sampled")
+    assert summary("--read-out", "greedy") == {**default, "wall_s": ANY}
+    assert json.loads((run / "eval" / "summary.json").read_text())["read_out"] == "greedy"
     assert default["read_out"] == "greedy" and "greedy_mean_reward" not in default
     assert sampled["read_out"] == "sampled" and "sampled_mean_reward" not in sampled
     # the same episodes, filed under the other read-out's keys

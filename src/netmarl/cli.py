@@ -312,7 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="how the trained policy acts for mean_reward: greedy (the arg-max, "
                     "CACC's default), sampled (ATSC's default) or mixed (its distribution as "
                     "expected OVM gains, CACC only); summary.json records it as read_out, and "
-                    "CACC plays the other two beside it (<read_out>_mean_reward)")
+                    "CACC plays the other two beside it (<read_out>_mean_reward); another than "
+                    "the scenario's default is filed in conditions/read_out=<read-out>/")
     ev.add_argument("--controller", help="evaluate a non-learning baseline instead of a run: "
                     "greedy, fixed_time, max_pressure (ATSC), ovm_0..ovm_3 (CACC constant OVM "
                     "level), linear (CACC constant gains from `netmarl tune-linear`)")

@@ -311,11 +311,13 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
     run, cfg, trained_steps, state, source = load_run(Path(run_dir), checkpoint)
     entry = scenario_entry(cfg.scenario)
     platoon = entry.records == "platoon"
-    headline = read_out or cast(ReadOut, entry.eval_actions)
+    default_read_out = cast(ReadOut, entry.eval_actions)
+    headline = read_out or default_read_out
     settings, eval_dir = cfg.env, run.eval_dir
     condition: dict[str, Any] = {}
-    if env_overrides or name is not None:
-        settings, eval_dir, condition = _run_condition(run.path, cfg, env_overrides or {}, name)
+    if env_overrides or name is not None or headline != default_read_out:
+        settings, eval_dir, condition = _run_condition(run.path, cfg, env_overrides or {}, name,
+                                                       headline, default_read_out)
 
     def frozen_policy(env: Any) -> Any:
         policy = make_policy(cfg, env)
@@ -344,16 +346,28 @@ def evaluate(run_dir: str | Path, seeds: Sequence[int] = DEFAULT_SEEDS,
 
 
 def _run_condition(run_path: Path, cfg: Any, env_overrides: Mapping[str, Any],
-                   name: str | None) -> tuple[dict[str, Any], Path, dict[str, Any]]:
+                   name: str | None, read_out: ReadOut, default_read_out: ReadOut
+                   ) -> tuple[dict[str, Any], Path, dict[str, Any]]:
     """The env settings, folder and summary entries of a run's evaluation under changed
-    conditions (see :func:`evaluate`)."""
-    if not env_overrides:
+    conditions (see :func:`evaluate`). A read-out other than the scenario's default is a
+    condition too, so that its score never takes the place of the run's own in ``eval/``."""
+    changed_read_out = read_out != default_read_out
+    if not env_overrides and not changed_read_out:
         raise ValueError("--name names an evaluation under changed conditions; give them with "
-                         "--set env.KEY=VALUE")
+                         "--set env.KEY=VALUE (or --read-out)")
     overrides = dict(env_overrides)
-    settings = check_same_spaces(cfg, overrides)
-    name = condition_name(overrides) if name is None else name
+    settings = check_same_spaces(cfg, overrides) if overrides else dict(cfg.env)
+    if name is None:
+        parts = [condition_name(overrides)] if overrides else []
+        name = "__".join(parts + ([f"read_out={read_out}"] if changed_read_out else []))
     folder = condition_dir(run_path, name, overrides)
+    try:
+        held = json.loads((folder / "summary.json").read_text(encoding="utf-8")).get("read_out")
+    except (OSError, ValueError, AttributeError):
+        held = None
+    if held is not None and held != read_out:
+        raise ValueError(f"{folder} holds an evaluation with the {held} read-out; give another "
+                         "--name")
     return settings, folder, {"condition": name, "env_overrides": overrides}
 
 
