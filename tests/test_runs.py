@@ -509,3 +509,24 @@ def test_scalar_log_degrades_without_tensorboard(run: RunDir, monkeypatch) -> No
     log.scalars(1, reward=1.0)
     log.close()
     assert not log.enabled and list(run.tb_dir.iterdir()) == []
+
+
+def test_files_written_whole_get_the_permissions_a_plain_write_would(run: RunDir,
+                                                                      tmp_path: Path) -> None:
+    """Atomic writes go through temp files (0600) and folders (0700); what they leave under the
+    final names is readable as a plain ``open`` / ``mkdir`` would make it under the umask."""
+    from netmarl.runs import replaced_file, replaced_folder
+
+    old = os.umask(0o022)
+    try:
+        with replaced_file(tmp_path / "table.csv") as tmp:
+            tmp.write_text("a,b\n")
+        with replaced_folder(tmp_path / "eval") as new:
+            (new / "summary.json").write_text("{}")
+        checkpoint = run.save_checkpoint({"step": 1}, step=1)
+    finally:
+        os.umask(old)
+    assert (tmp_path / "table.csv").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "eval").stat().st_mode & 0o777 == 0o755
+    assert (tmp_path / "eval" / "summary.json").stat().st_mode & 0o777 == 0o644
+    assert checkpoint.stat().st_mode & 0o777 == 0o644

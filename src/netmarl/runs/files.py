@@ -70,6 +70,15 @@ def fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def plain_mode(directory: bool = False) -> int:
+    """The permission bits ``open`` or ``mkdir`` would give a new file (folder) under the
+    process's umask; ``tempfile`` makes its files 0600 and folders 0700, which a rename would
+    otherwise carry to results that other users of the machine should be able to read."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return (0o777 if directory else 0o666) & ~mask
+
+
 def atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
     """Write ``path`` via a temp file in the same folder: write, flush, fsync, rename, fsync dir.
 
@@ -83,6 +92,7 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
     fd, tmp_name = tempfile.mkstemp(prefix=TMP_PREFIX + path.name + ".", dir=path.parent)
     tmp = Path(tmp_name)
     try:
+        os.fchmod(fd, plain_mode())
         with os.fdopen(fd, "wb") as fh:
             write(fh)
             fh.flush()
@@ -107,6 +117,7 @@ def replaced_file(path: str | Path) -> Iterator[Path]:
     path = Path(path)
     fd, name = tempfile.mkstemp(prefix=TMP_PREFIX + path.stem + ".", suffix=path.suffix,
                                 dir=path.parent)
+    os.fchmod(fd, plain_mode())
     os.close(fd)
     tmp = Path(name)
     try:
@@ -155,6 +166,7 @@ def replaced_folder(target: str | Path) -> Iterator[Path]:
     try:
         _restore_or_clean(target)
         new = Path(tempfile.mkdtemp(prefix=f"{TMP_PREFIX}{target.name}.new-", dir=parent))
+        new.chmod(plain_mode(directory=True))
         try:
             yield new
             for file in new.iterdir():
