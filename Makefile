@@ -28,12 +28,15 @@ DEMO_ROOT := runs/demo
 DEMO_RUN := $(DEMO_ROOT)/cacc_catchup/imagcomm/seed0
 
 # ImagComm on CACC Catch-up with the tuned preset (a few minutes on 2 cores), then the same 50
-# held-out episodes for the trained policy, the best constant controller (ovm_3) and the
-# keep-the-speed controller (ovm_0)
+# held-out episodes for the trained policy, the best constant level (ovm_3), the keep-the-speed
+# controller (ovm_0) and the linear controller (constant gains inside the hull of the four
+# levels, tuned on the 50 validation episodes: well under a minute)
 train: venv
 	$(BIN)/netmarl train --scenario cacc_catchup --algo imagcomm --preset tuned --steps 300000 --run-dir $(DEMO_RUN)
 	$(BIN)/netmarl evaluate --controller ovm_0 --scenario cacc_catchup --root $(DEMO_ROOT)
 	$(BIN)/netmarl evaluate --controller ovm_3 --scenario cacc_catchup --root $(DEMO_ROOT)
+	$(BIN)/netmarl tune-linear --scenario cacc_catchup --hull --root $(DEMO_ROOT)
+	$(BIN)/netmarl evaluate --controller linear --scenario cacc_catchup --root $(DEMO_ROOT)
 	$(BIN)/netmarl evaluate $(DEMO_RUN)
 	@echo "Results: $(DEMO_RUN)/ (config.yaml, train.csv, tb/, checkpoints/, eval/summary.json); higher (less negative) is better"
 
