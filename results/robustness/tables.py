@@ -18,7 +18,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 DEFAULT = "default"
 COLUMNS = {
-    "cacc": ["mean_reward", "std_reward", "collisions", "mixed_mean_reward", "mixed_collisions"],
+    "cacc": ["mean_reward", "std_reward", "collisions", "sampled_mean_reward", "sampled_collisions",
+             "mixed_mean_reward", "mixed_collisions"],
     "atsc": ["mean_reward", "std_reward", "avg_queue_length", "avg_speed_mps",
              "avg_intersection_delay_s", "trip_delay_s", "finished_trips"],
 }
