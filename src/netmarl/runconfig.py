@@ -373,7 +373,8 @@ def make_policy(config: TrainConfig, env: Any) -> NetworkedPolicy:
     model = config.model
     return build_policy(config.algo, env.spec, env.graph, hidden=model.hidden,
                         options=config.protocol, seed=config.seed, init_gain=model.init_gain,
-                        lstm_biases=model.lstm_biases, rollout_value=config.a2c.rollout_value)
+                        lstm_biases=model.lstm_biases, rollout_value=config.a2c.rollout_value,
+                        share_weights=model.share_weights)
 
 
 def make_learner(config: TrainConfig, policy: NetworkedPolicy, env: Any) -> UpdateRule:

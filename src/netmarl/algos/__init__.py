@@ -51,6 +51,9 @@ class ModelConfig(StrictModel):
         1, description="bias vectors of each LSTM cell: 1, or 2 as the reference's nn.LSTMCell "
         "(the same forward pass; RMSprop moves the gates' bias twice as far and the clip's "
         "norm counts its gradient twice)")
+    share_weights: bool = Field(
+        False, description="one set of weights for all agents, every protocol; the LSTM also "
+        "reads the one-hot of the agent index (docs/algorithms.md, 'Parameter sharing')")
 
 
 def algorithm_names() -> list[str]:
@@ -68,7 +71,8 @@ def protocol_class(algo: str) -> type[CommProtocol]:
 def build_policy(algo: str, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
                  options: Mapping[str, Any] | None = None, seed: int = 0,
                  init_gain: float = 1.0, lstm_biases: int = 1,
-                 rollout_value: str = "same_step") -> NetworkedPolicy:
+                 rollout_value: str = "same_step", share_weights: bool = False,
+                 agent_identity: bool | None = None) -> NetworkedPolicy:
     """Build the networked actor-critic of ``algo`` for a scenario.
 
     Args:
@@ -84,11 +88,16 @@ def build_policy(algo: str, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
             which moves the gates' bias twice as far per RMSprop step).
         rollout_value: ``"same_step"``, or ``"second_step"`` for the reference's rollout value
             (quirk Q1, :class:`NetworkedPolicy`).
+        share_weights: one set of weights for all agents (docs/algorithms.md, "Parameter
+            sharing").
+        agent_identity: the LSTM reads the one-hot of the agent index; None: with
+            ``share_weights`` only (:class:`ProtocolContext`).
     """
     cls = protocol_class(algo)
     opts = build(cls.Options, options or {}, where=f"{algo} options")
     comm_graph = graph.k_hop(cls.hops) if cls.hops > 1 else graph
     gen = torch.Generator().manual_seed(seed)
     ctx = ProtocolContext(spec, comm_graph, hidden=hidden, generator=gen, init_gain=init_gain,
-                          lstm_biases=lstm_biases)
+                          lstm_biases=lstm_biases, share_weights=share_weights,
+                          agent_identity=agent_identity)
     return NetworkedPolicy(ctx, cls(ctx, opts), rollout_value=rollout_value)

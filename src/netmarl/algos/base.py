@@ -59,17 +59,24 @@ class ProtocolContext:
             :meth:`lstm_cell` take the generator and the scale from here.
         lstm_biases: bias vectors of the LSTM cell, 1 or 2 (``StackedLSTMCell``; 2: as
             ``nn.LSTMCell`` in the reference).
+        share_weights: every layer built here holds one set of weights for all agents
+            (``model.share_weights``; docs/algorithms.md, "Parameter sharing").
+        agent_identity: the LSTM also reads the one-hot of the agent index; None: with
+            shared weights only (unshared, it would only add a second per-agent bias).
     """
 
     def __init__(self, spec: EnvSpec, graph: AgentGraph, hidden: int = 64,
                  generator: torch.Generator | None = None, init_gain: float = 1.0,
-                 lstm_biases: int = 1):
+                 lstm_biases: int = 1, share_weights: bool = False,
+                 agent_identity: bool | None = None):
         if graph.n_agents != spec.n_agents:
             raise ValueError(f"graph has {graph.n_agents} agents, spec has {spec.n_agents}")
         if not (math.isfinite(init_gain) and init_gain > 0):
             raise ValueError(f"init_gain must be a positive finite number, got {init_gain}")
         self.spec, self.graph, self.hidden, self.generator = spec, graph, hidden, generator
         self.init_gain, self.lstm_biases = init_gain, lstm_biases
+        self.share_weights = share_weights
+        self.agent_identity = share_weights if agent_identity is None else agent_identity
         self.n_agents, self.obs_dim, self.n_actions = spec.n_agents, spec.obs_dim, spec.n_actions
         index, mask = graph.neighbor_index("ascending")
         self.nbr_index = torch.as_tensor(index)  # [N, D]
@@ -121,19 +128,23 @@ class ProtocolContext:
         blocks = blocks.reshape(self.n_agents, -1)
         return torch.cat([own, blocks], dim=1) if include_self else blocks
 
-    # -- per-agent layers, drawn in call order from the context's generator at its scale
+    # -- per-agent layers, drawn in call order from the context's generator at its scale, and
+    #    shared by all agents with share_weights
     def linear(self, in_features: int, out_features: int, in_mask: torch.Tensor | None = None,
                out_mask: torch.Tensor | None = None) -> StackedLinear:
         """One affine map per agent, ``[N, R, in] -> [N, R, out]`` (masks: real entries)."""
         return StackedLinear(self.n_agents, in_features, out_features, in_mask, out_mask,
-                             generator=self.generator, gain=self.init_gain)
+                             generator=self.generator, gain=self.init_gain,
+                             shared=self.share_weights)
 
     def lstm_cell(self, input_size: int, in_mask: torch.Tensor | None = None,
                   input_split: int | None = None) -> StackedLSTMCell:
-        """One ``hidden``-wide LSTM cell per agent (``StackedLSTMCell``)."""
+        """One ``hidden``-wide LSTM cell per agent (``StackedLSTMCell``), reading the agent's
+        one-hot identity too with ``agent_identity``."""
         return StackedLSTMCell(self.n_agents, input_size, self.hidden, in_mask,
                                generator=self.generator, input_split=input_split,
-                               gain=self.init_gain, biases=self.lstm_biases)
+                               gain=self.init_gain, biases=self.lstm_biases,
+                               shared=self.share_weights, identity=self.agent_identity)
 
     # -- the layers several protocols share
     def state_encoder(self) -> StackedLinear:

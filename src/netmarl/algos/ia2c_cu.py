@@ -3,7 +3,8 @@ reference).
 
 PROTOCOL: no communication; agent ``i`` sees only its own state, ``relu(FC(s_i))`` -> LSTM.
 After every optimiser step, agent ``i``'s LSTM parameters are replaced by their mean over
-``{i} u N_i``. The reference PyTorch code averages in place agent by agent (later agents see
+``{i} u N_i`` (with ``model.share_weights`` all agents have one LSTM already: nothing to
+average). The reference PyTorch code averages in place agent by agent (later agents see
 already-averaged neighbours); TF assigns all at once. We average all agents simultaneously, as
 TF does: one batched ``einsum``, independent of agent order.
 """
@@ -36,5 +37,7 @@ class IA2CConsensus(CommProtocol):
 
     @torch.no_grad()
     def after_update(self, policy: nn.Module) -> None:
+        if self.ctx.share_weights:  # one LSTM for all: every mean is that LSTM
+            return
         for p in policy.lstm.parameters():  # weight_ih, weight_hh, bias: each [N, ...]
             p.copy_(torch.einsum("ij,j...->i...", self.consensus, p))

@@ -56,7 +56,6 @@ from netmarl.algos.base import ProtocolContext
 from netmarl.algos.neurcomm import NeurComm
 from netmarl.algos.policy import to_agent_first
 from netmarl.config import StrictModel
-from netmarl.nn import affine
 
 
 class ImagCommOptions(StrictModel):
@@ -169,9 +168,9 @@ class ImagComm(NeurComm):
             w_s, b_s = self.state_encoder.weight, self.state_encoder.bias
             w_f, b_f = self.abstract.weight, self.abstract.bias
         states = self.ctx.neighborhood_states(to_agent_first(obs))
-        e_s = torch.relu(affine(b_s, states, w_s))  # [N, L*B, H]
+        e_s = torch.relu(self.state_encoder.map(states, w_s, b_s))  # [N, L*B, H]
         hidden = h_prev.permute(1, 0, 2, 3).reshape(n, -1, h)  # [N, L*B, H]
-        return torch.tanh(affine(b_f, torch.cat([e_s, hidden], dim=-1), w_f))
+        return torch.tanh(self.abstract.map(torch.cat([e_s, hidden], dim=-1), w_f, b_f))
 
     @torch.no_grad()
     def after_update(self, policy: torch.nn.Module) -> None:

@@ -12,6 +12,9 @@ Reference quirk Q1 (docs/algorithms.md, "Reference quirks") is fixed by default:
 value comes from the same hidden state as its policy, in one call, instead of a second LSTM step
 on the same observation; ``rollout_value = "second_step"`` reproduces the quirk.
 
+With ``model.share_weights`` every layer holds one set of weights for all agents and the LSTM
+also reads the agent's one-hot identity (docs/algorithms.md, "Parameter sharing").
+
 Shapes: ``T`` steps, ``B`` env copies, ``N`` agents, ``S`` = S_max, ``A`` = A_max, ``H`` hidden.
 Environment-facing tensors are ``[T, B, N, *]``; inside, agent-first ``[N, T*B, *]``.
 """
@@ -24,7 +27,7 @@ import torch
 from torch import nn
 
 from netmarl.algos.base import CommProtocol, ProtocolContext
-from netmarl.nn import affine, allow_recompiles, masked_log_softmax
+from netmarl.nn import allow_recompiles, masked_log_softmax
 from netmarl.nn.aot import AOTStep
 
 __all__ = ["NetworkedPolicy", "Unrolled", "ActStep", "Evaluated"]
@@ -78,7 +81,7 @@ def to_agent_first(x: torch.Tensor) -> torch.Tensor:
 
 
 class NetworkedPolicy(nn.Module):
-    """All agents' actor-critics in one module; per-agent weights are stacked.
+    """All agents' actor-critics in one module; per-agent weights are stacked (or shared).
 
     Args:
         ctx: sizes, masks and the communication graph.
@@ -154,8 +157,8 @@ class NetworkedPolicy(nn.Module):
             raise ValueError(f"obs must be [T, B, N={self.ctx.n_agents}, S={self.ctx.obs_dim}]"
                              f", got {tuple(obs.shape)}")
         enc = self.protocol.encode(to_agent_first(obs), to_agent_first(fingerprints))
-        static_w = self.lstm.weight_ih_blocks[0]
-        static_gates = affine(self.lstm.gate_bias, enc.static, static_w).view(N, T, B, -1)
+        static_gates = self.lstm.block_gates(self.lstm.gate_bias, enc.static, 0)
+        static_gates = static_gates.view(N, T, B, -1)  # [N, T, B, 4H]
         # unbind, not static_gates[:, t]: one backward node stacks the T step gradients, where
         # T selects would each zero-fill and add a gradient of the full [N, T, B, 4H] tensor.
         gate_steps = static_gates.unbind(1)  # T x [N, B, 4H]
@@ -166,7 +169,6 @@ class NetworkedPolicy(nn.Module):
         # (the multiply fuses away, and a data-dependent branch would split the graph).
         always = torch.compiler.is_compiling()
         starts = None if always else first.any(dim=1).tolist()
-        dyn_w = self._dynamic_weight()
         h, c = state
         hiddens, aux_steps = [], []
         for t in range(T):
@@ -177,7 +179,8 @@ class NetworkedPolicy(nn.Module):
             if self.protocol.dynamic_size:
                 dyn, aux = self.protocol.message({k: v[t] for k, v in extras.items()},
                                                  h if mask_messages else sent)
-                gates = affine(gates, dyn, dyn_w)
+                # "sum": the same block as the static part
+                gates = self.lstm.block_gates(gates, dyn, -1)
                 aux_steps.append(aux)
             h, c = self.lstm(None, (h, c), gates_x=gates)
             hiddens.append(h)
@@ -185,10 +188,6 @@ class NetworkedPolicy(nn.Module):
         aux = {k: torch.stack([s[k] for s in aux_steps]) for k in (aux_steps[0] if aux_steps
                                                                    else {})}
         return Unrolled(hidden, (h, c), aux)
-
-    def _dynamic_weight(self) -> torch.Tensor:
-        """The LSTM input-weight rows that multiply the per-step message, ``[N, F_dyn, 4H]``."""
-        return self.lstm.weight_ih_blocks[-1]  # "sum": the same block as the static part
 
     # ------------------------------------------------------------------ heads
     def log_probs(self, hidden: torch.Tensor) -> torch.Tensor:

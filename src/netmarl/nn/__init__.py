@@ -12,6 +12,14 @@ weights are initialised exactly as a per-agent ``nn.Linear`` of the real size wo
 their gradients are masked so the padded weights stay zero: whatever sits in a padded input slot,
 padding changes no result.
 
+With ``shared=True`` (``model.share_weights``) a layer holds one weight ``[1, in, out]`` and
+bias ``[1, 1, out]`` for all N agents (:func:`affine` runs all ``N R`` rows through one product).
+Shared weights cannot be zero on one agent's padding and real on another's, so the masks act on
+the data instead, with the same result as an unshared layer whose every block is the shared
+weight restricted to the agent's mask: inputs are multiplied by ``in_mask``, outputs by
+``out_mask``, and an agent with no real input at all outputs exactly zero (as its frozen zero
+bias does unshared).
+
 ``allow_recompiles`` serves the optional ``torch.compile`` path of the policy and the learner.
 """
 
@@ -97,6 +105,11 @@ def _masking_hook(mask: torch.Tensor):
     return hook
 
 
+def _input_scale(mask: torch.Tensor) -> torch.Tensor:
+    """``[N, F]`` bool -> ``[N, 1, F]`` float: what a shared layer multiplies its inputs by."""
+    return mask.to(torch.float32)[:, None, :]
+
+
 class StackedLinear(nn.Module):
     """N independent affine maps applied in one call: ``[N, R, in] -> [N, R, out]``.
 
@@ -108,27 +121,56 @@ class StackedLinear(nn.Module):
         out_mask: optional ``[N, out]`` bool of each agent's real outputs.
         generator: torch generator for the initialisation (seeded by the trainer).
         gain: scale of the orthogonal weights (1 as ``nn.init.orthogonal_``'s default).
+        shared: one weight and bias for every agent (module docstring); the masks then
+            act on inputs and outputs.
     """
 
     def __init__(self, n_agents: int, in_features: int, out_features: int,
                  in_mask: torch.Tensor | None = None, out_mask: torch.Tensor | None = None,
-                 generator: torch.Generator | None = None, gain: float = 1.0):
+                 generator: torch.Generator | None = None, gain: float = 1.0,
+                 shared: bool = False):
         super().__init__()
         self.n_agents, self.in_features, self.out_features = n_agents, in_features, out_features
-        self.weight = nn.Parameter(orthogonal_stack(n_agents, in_features, out_features,
-                                                    in_mask, out_mask, gain, generator))
-        self.bias = nn.Parameter(torch.zeros(n_agents, 1, out_features))
-        _freeze_padding(self.weight, self.bias, in_mask, out_mask)
+        self.shared = shared
+        # shared: the masks as input and output factors, [N, 1, in] and [N, 1, out]
+        self.register_buffer("_in_scale", None, persistent=False)
+        self.register_buffer("_out_scale", None, persistent=False)
+        if not shared:
+            self.weight = nn.Parameter(orthogonal_stack(n_agents, in_features, out_features,
+                                                        in_mask, out_mask, gain, generator))
+            self.bias = nn.Parameter(torch.zeros(n_agents, 1, out_features))
+            _freeze_padding(self.weight, self.bias, in_mask, out_mask)
+            return
+        self.weight = nn.Parameter(orthogonal_stack(1, in_features, out_features, gain=gain,
+                                                    generator=generator))  # [1, in, out]
+        self.bias = nn.Parameter(torch.zeros(1, 1, out_features))
+        if in_mask is not None:
+            self._in_scale = _input_scale(in_mask)
+        if in_mask is not None or out_mask is not None:
+            active = (torch.ones(n_agents, dtype=torch.bool) if in_mask is None
+                      else in_mask.bool().any(dim=1))  # agents with a real input
+            cols = (torch.ones(n_agents, out_features, dtype=torch.bool) if out_mask is None
+                    else out_mask.bool())
+            self._out_scale = _input_scale(active[:, None] & cols)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``x [N, R, in]`` -> ``[N, R, out]``."""
+        return self.map(x, self.weight, self.bias)
+
+    def map(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """The layer's map, masks included, with ``weight`` and ``bias`` of its shapes in place
+        of its own (ImagComm's slowly moving target copy)."""
         if x.dim() != 3 or x.shape[0] != self.n_agents or x.shape[2] != self.in_features:
             raise ValueError(f"StackedLinear expected [N={self.n_agents}, R, in="
                              f"{self.in_features}], got {tuple(x.shape)}")
-        return affine(self.bias, x, self.weight)
+        if self._in_scale is not None:
+            x = x * self._in_scale
+        y = affine(bias, x, weight)
+        return y if self._out_scale is None else y * self._out_scale
 
     def extra_repr(self) -> str:
-        return f"n_agents={self.n_agents}, in={self.in_features}, out={self.out_features}"
+        return (f"n_agents={self.n_agents}, in={self.in_features}, out={self.out_features}"
+                + (", shared" if self.shared else ""))
 
 
 class StackedLSTMCell(nn.Module):
@@ -143,18 +185,34 @@ class StackedLSTMCell(nn.Module):
     (only their sum enters the gates), the training is not: each of the two gets the gates'
     whole bias gradient, so RMSprop moves their sum twice as far per update and the joint
     gradient norm counts that gradient twice (docs/algorithms.md, "Reference learner").
+
+    ``shared``: one cell for all agents (module docstring; ``in_mask`` then multiplies the
+    inputs). ``identity``: the cell also reads the one-hot of the agent index, ``N`` more input
+    rows (``weight_identity [N or 1, N, 4H]``, drawn with the input weights as their last
+    rows); the one-hot times these weights is a per-agent term of the gate bias
+    (:attr:`gate_bias`), which lets agents that share every weight still act differently.
     """
 
     def __init__(self, n_agents: int, input_size: int, hidden_size: int,
                  in_mask: torch.Tensor | None = None,
                  generator: torch.Generator | None = None, input_split: int | None = None,
-                 gain: float = 1.0, biases: int = 1):
+                 gain: float = 1.0, biases: int = 1, shared: bool = False,
+                 identity: bool = False):
         super().__init__()
         if biases not in (1, 2):
             raise ValueError(f"an LSTM cell has 1 or 2 bias vectors, got biases={biases}")
         self.n_agents, self.input_size, self.hidden_size = n_agents, input_size, hidden_size
-        init = orthogonal_stack(n_agents, input_size, 4 * hidden_size, in_mask, gain=gain,
-                                generator=generator)  # [N, in, 4H]
+        self.shared, self.identity = shared, identity
+        stacks = 1 if shared else n_agents  # weight copies: one, or one per agent
+        eye = torch.eye(n_agents, dtype=torch.bool)
+        rows = input_size + (n_agents if identity else 0)
+        init_mask = in_mask
+        if identity and not shared:  # agent i's real identity input is row i
+            real = torch.ones(n_agents, input_size, dtype=torch.bool) if in_mask is None else (
+                in_mask.bool())
+            init_mask = torch.cat([real, eye], dim=1)
+        init = orthogonal_stack(stacks, rows, 4 * hidden_size, None if shared else init_mask,
+                                gain=gain, generator=generator)  # [N or 1, in (+ N), 4H]
         # Input weights may be stored as two row blocks (static inputs | per-step messages) so
         # that each part multiplies its own parameter: slicing one parameter per step would make
         # every backward step allocate a gradient of the full weight.
@@ -162,26 +220,64 @@ class StackedLSTMCell(nn.Module):
             0, input_size]
         self.weight_ih_blocks = nn.ParameterList(
             [nn.Parameter(init[:, a:b].clone()) for a, b in zip(cuts[:-1], cuts[1:])])
-        for block, (a, b) in zip(self.weight_ih_blocks, zip(cuts[:-1], cuts[1:])):
-            _freeze_padding(block, None, None if in_mask is None else in_mask[:, a:b], None)
-        self.weight_hh = nn.Parameter(orthogonal_stack(n_agents, hidden_size, 4 * hidden_size,
+        #: shared: ``in_mask`` per block as ``[N, 1, rows]`` input factors (else None)
+        self._block_scales: list[str | None] = []
+        for k, (block, (a, b)) in enumerate(zip(self.weight_ih_blocks,
+                                                zip(cuts[:-1], cuts[1:]))):
+            part = None if in_mask is None else in_mask[:, a:b]
+            if not shared:
+                _freeze_padding(block, None, part, None)
+                self._block_scales.append(None)
+            elif part is None:
+                self._block_scales.append(None)
+            else:
+                self.register_buffer(f"_in_scale_{k}", _input_scale(part), persistent=False)
+                self._block_scales.append(f"_in_scale_{k}")
+        self.weight_identity = None
+        if identity:
+            self.weight_identity = nn.Parameter(init[:, input_size:].clone())  # [N or 1, N, 4H]
+            if not shared:
+                _freeze_padding(self.weight_identity, None, eye, None)
+            self.register_buffer("_one_hot", eye.to(torch.float32)[:, None, :],
+                                 persistent=False)  # [N, 1, N]
+        self.weight_hh = nn.Parameter(orthogonal_stack(stacks, hidden_size, 4 * hidden_size,
                                                        gain=gain, generator=generator))
-        self.bias = nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size))  # [N, 1, 4H]
-        self.bias_hh = (nn.Parameter(torch.zeros(n_agents, 1, 4 * hidden_size)) if biases == 2
+        self.bias = nn.Parameter(torch.zeros(stacks, 1, 4 * hidden_size))  # [N or 1, 1, 4H]
+        self.bias_hh = (nn.Parameter(torch.zeros(stacks, 1, 4 * hidden_size)) if biases == 2
                         else None)
 
     @property
     def gate_bias(self) -> torch.Tensor:
-        """The bias the gates add, ``[N, 1, 4H]``: ``bias`` (+ ``bias_hh`` with two)."""
-        return self.bias if self.bias_hh is None else self.bias + self.bias_hh
+        """The bias the gates add, ``[N, 1, 4H]`` (``[1, 1, 4H]`` shared without identity):
+        ``bias`` (+ ``bias_hh`` with two) (+ one-hot(i) @ ``weight_identity`` with identity)."""
+        bias = self.bias if self.bias_hh is None else self.bias + self.bias_hh
+        if self.weight_identity is None:
+            return bias
+        n = self.n_agents
+        return torch.baddbmm(bias, self._one_hot, self.weight_identity.expand(n, n, -1))
 
     @property
     def weight_ih(self) -> torch.Tensor:
-        """All input weights, ``[N, in, 4H]``."""
+        """All input weights, ``[N, in, 4H]`` (``[1, in, 4H]`` shared), identity rows not
+        included."""
         return torch.cat(list(self.weight_ih_blocks), dim=1)
+
+    def block_gates(self, gates: torch.Tensor, x: torch.Tensor, block: int) -> torch.Tensor:
+        """``gates + x @ W_block``: one input block's part of the gates, ``x [N, R, rows]`` ->
+        ``[N, R, 4H]`` (block 0 the static inputs, -1 the per-step messages)."""
+        scale = self._block_scales[block]
+        if scale is not None:
+            x = x * getattr(self, scale)
+        return affine(gates, x, self.weight_ih_blocks[block])
 
     def input_gates(self, x: torch.Tensor) -> torch.Tensor:
         """The input part of the gates, ``[N, R, 4H]``; may be precomputed for many steps."""
+        scales = [getattr(self, name) if name is not None else None
+                  for name in self._block_scales]
+        if any(s is not None for s in scales):
+            sizes = [b.shape[1] for b in self.weight_ih_blocks]
+            x = x * torch.cat([s if s is not None else x.new_ones(self.n_agents, 1, size)
+                               for s, size in zip(scales, sizes)], dim=-1)
         return affine(self.gate_bias, x, self.weight_ih)
 
     def forward(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor],

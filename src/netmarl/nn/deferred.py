@@ -115,9 +115,17 @@ def deferred_weight_grads(enabled: bool = True) -> Iterator[None]:
 def affine(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     """``bias + x @ weight`` per agent: ``x [N, R, in]``, ``weight [N, in, out]``, ``bias``
     broadcastable to ``[N, R, out]``; inside :func:`deferred_weight_grads` the weight's gradient
-    is deferred."""
+    is deferred.
+
+    A weight ``[1, in, out]`` with ``N > 1`` is shared by every agent (``model.share_weights``):
+    all ``N R`` rows then go through one product, ``[1, N R, in] @ [1, in, out]``.
+    """
     # is_compiling first: a compiled graph then never reads (and guards on) the scope
-    if (torch.compiler.is_compiling() or _active is None or not torch.is_grad_enabled()
-            or not weight.requires_grad):
-        return torch.baddbmm(bias, x, weight)
-    return _active.product(x, weight) + bias
+    plain = (torch.compiler.is_compiling() or _active is None or not torch.is_grad_enabled()
+             or not weight.requires_grad)
+    if weight.shape[0] == x.shape[0]:  # one weight per agent (or a single agent)
+        return torch.baddbmm(bias, x, weight) if plain else _active.product(x, weight) + bias
+    n, r, f = x.shape
+    rows = x.reshape(1, n * r, f)  # [1, N R, in]
+    y = torch.bmm(rows, weight) if plain else _active.product(rows, weight)
+    return y.view(n, r, -1) + bias
