@@ -133,7 +133,9 @@ def test_a_run_written_with_the_old_keys_resumes(tmp_path):
     train(cfg, tmp_path / "run", progress=False)
     path = tmp_path / "run" / "config.yaml"
     data = yaml.safe_load(path.read_text())
-    data["a2c"].update(data.pop("update"), **data.pop("model"))
+    model = data.pop("model")  # the keys that lived in a2c: (share_weights came later)
+    data["a2c"].update(data.pop("update"), **{k: model[k] for k in ("hidden", "init_gain",
+                                                                    "lstm_biases")})
     del data["learner"]
     path.write_text(yaml.safe_dump(data))
     train(cfg.model_copy(update={"total_steps": 24}), tmp_path / "run", progress=False)
