@@ -57,12 +57,14 @@ def capped(value):
 GRAPHS = {"chain": AgentGraph.chain(6), "grid": AgentGraph.grid(3, 3), "directed": directed_graph()}
 
 
+@pytest.mark.parametrize("share", [False, True], ids=["per-agent", "shared"])
 @pytest.mark.parametrize("graph_name", list(GRAPHS))
 @pytest.mark.parametrize("algo", list(ALGORITHMS))
-def test_earliest_influence_matches_protocol_rule(algo, graph_name):
-    """Every registered protocol states its rule (``information_delay``); it is measured."""
+def test_earliest_influence_matches_protocol_rule(algo, graph_name, share):
+    """Every registered protocol states its rule (``information_delay``); it is measured, with
+    per-agent and with shared weights (``model.share_weights``: the same rule)."""
     graph = GRAPHS[graph_name]
-    policy = build_policy(algo, spec_for(graph), graph, hidden=16, seed=3)
+    policy = build_policy(algo, spec_for(graph), graph, hidden=16, seed=3, share_weights=share)
     tau = 1
     got = measured_delays(policy, graph.n_agents, tau)
     d = graph.distances
