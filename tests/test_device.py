@@ -10,7 +10,8 @@ from netmarl.config import ConfigError
 from netmarl.envs import make
 from netmarl.runconfig import resolve_config
 from netmarl.runs import RunDir
-from netmarl.train import Trainer, _padded_bytes, _unpack, train
+from netmarl.train import Trainer, train
+from netmarl.transfer import padded_bytes, unpack
 
 CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="torch sees no CUDA device")
 
@@ -90,8 +91,8 @@ def test_device_settings():
 def test_packed_upload_round_trips_every_dtype():
     arrays = [np.arange(6, dtype=np.float32).reshape(2, 3), np.array([True, False, True]),
               np.arange(5, dtype=np.float64), np.array([3, -4], dtype=np.int64)]
-    packed = torch.from_numpy(np.concatenate([_padded_bytes(a) for a in arrays]))
-    for a, t in zip(arrays, _unpack(packed, arrays)):
+    packed = torch.from_numpy(np.concatenate([padded_bytes(a) for a in arrays]))
+    for a, t in zip(arrays, unpack(packed, arrays)):
         np.testing.assert_array_equal(t.numpy(), a)
         assert t.dtype == torch.from_numpy(a).dtype
 

@@ -901,22 +901,22 @@ def test_a_stop_signal_finishes_the_update_and_checkpoints(tmp_path, sig, code):
 
 
 def test_a_second_stop_signal_exits_at_once(capsys):
-    from netmarl.train import _StopOnSignal
+    from netmarl.stopping import StopOnSignal
 
     now = [100.0]
-    stop = _StopOnSignal(clock=lambda: now[0])
+    stop = StopOnSignal(clock=lambda: now[0])
     stop._handle(signal.SIGTERM, None)
     assert stop.signum == signal.SIGTERM
     now[0] += 0.5  # the same group-wide SIGTERM, passed on by a sweep: still one stop
     stop._handle(signal.SIGTERM, None)
     assert "second" not in capsys.readouterr().err
-    now[0] += _StopOnSignal.DUPLICATE_S
+    now[0] += StopOnSignal.DUPLICATE_S
     with pytest.raises(SystemExit) as exit_info:
         stop._handle(signal.SIGTERM, None)
     assert exit_info.value.code == 143
     assert "second SIGTERM: stopping now" in capsys.readouterr().err
 
-    stop = _StopOnSignal(clock=lambda: now[0])
+    stop = StopOnSignal(clock=lambda: now[0])
     stop._handle(signal.SIGINT, None)
     with pytest.raises(SystemExit) as exit_info:  # a second Ctrl-C is never a duplicate
         stop._handle(signal.SIGINT, None)

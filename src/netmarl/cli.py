@@ -370,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from netmarl.train import TrainingInterrupted
+    from netmarl.stopping import TrainingInterrupted
 
     try:
         return COMMANDS[args.command](args)

@@ -1,19 +1,18 @@
-"""Training: the rollout/update loop of one run, its logs, checkpoints, resume and stops.
+"""Training: the rollout/update loop of one run, its logs, checkpoints and resume.
 
 One :class:`Trainer` owns one run: ``B`` env copies, the networked policy, the update rule, the
 run folder. Its loop (docs/algorithms.md, "Training loop") is: collect ``T_B`` control steps
 from every copy, one update, log the episodes that ended, checkpoint every ``checkpoint_every``
-updates.
+updates. The stop on SIGINT / SIGTERM is :mod:`netmarl.stopping`; moving a step's arrays to
+the training device and a checkpoint's to the host is :mod:`netmarl.transfer`.
 """
 
 from __future__ import annotations
 
 import math
-import signal
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -38,6 +37,8 @@ from netmarl.runconfig import (
     saved_config,
 )
 from netmarl.runs import CheckpointError, CsvLog, RunDir, RunDirError, ScalarLog, upgrade_csv_header
+from netmarl.stopping import StopOnSignal, TrainingInterrupted, stop_message
+from netmarl.transfer import host_arrays, on_cpu, padded_bytes, to_numpy, to_tensors, unpack
 
 __all__ = ["Trainer", "train", "TrainingInterrupted", "load_policy_state", "train_fields"]
 
@@ -54,69 +55,6 @@ def train_fields() -> list[str]:
     return ["episode", "env_steps", "updates", "seed", "episode_steps", "train_reward",
             "train_reward_std", "test_reward", "test_reward_std", "collided", *LOSS_COLUMNS,
             *protocol_metrics(), *UPDATE_COLUMNS, "steps_per_s", "wall_s", "env_restarts"]
-
-
-def _to_tensors(value: Any) -> Any:
-    """numpy arrays -> tensors, recursively (checkpoints load with ``weights_only=True``)."""
-    if isinstance(value, np.ndarray):
-        return torch.from_numpy(value.copy())
-    if isinstance(value, dict):
-        return {k: _to_tensors(v) for k, v in value.items()}
-    return value
-
-
-def _on_cpu(value: Any) -> Any:
-    """Every tensor in a nested state (dicts, lists) moved to the CPU."""
-    if isinstance(value, torch.Tensor):
-        return value.detach().cpu()
-    if isinstance(value, dict):
-        return {k: _on_cpu(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(_on_cpu(v) for v in value)
-    return value
-
-
-def _to_numpy(value: Any) -> Any:
-    if isinstance(value, torch.Tensor):
-        return value.numpy()
-    if isinstance(value, dict):
-        return {k: _to_numpy(v) for k, v in value.items()}
-    return value
-
-
-def _host_arrays(info: dict[str, Any], done: Any) -> dict[str, np.ndarray]:
-    """What the episode accounting reads of a step, as numpy (a torch env's tensors are
-    copied to the host here)."""
-    def host(x: Any) -> np.ndarray:
-        return x.cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
-
-    out = {"done": host(done), "global_reward": host(info["global_reward"]),
-           "episode_seed": host(info["episode_seed"])}
-    if "collided" in info:
-        out["collided"] = host(info["collided"])
-    return out
-
-
-def _padded_bytes(a: np.ndarray) -> np.ndarray:
-    """``a``'s bytes, zero-padded to a multiple of 8 so that every packed part is aligned."""
-    raw = a.reshape(-1).view(np.uint8)
-    return np.concatenate([raw, np.zeros(-raw.size % 8, dtype=np.uint8)])
-
-
-def _unpack(packed: torch.Tensor, like: list[np.ndarray]) -> list[torch.Tensor]:
-    """Split the bytes of :func:`_padded_bytes` parts (on any device) into tensors shaped
-    and typed as ``like``."""
-    out, start = [], 0
-    for a in like:
-        part = packed[start: start + a.nbytes]
-        out.append(part.view(_TORCH_DTYPES[a.dtype]).view(a.shape))
-        start += a.nbytes + (-a.nbytes % 8)
-    return out
-
-
-#: numpy dtypes an env returns -> torch dtypes (for :func:`_unpack`)
-_TORCH_DTYPES = {np.dtype(np.float32): torch.float32, np.dtype(np.float64): torch.float64,
-                 np.dtype(np.bool_): torch.bool, np.dtype(np.int64): torch.int64}
 
 
 def _stack_tracked(steps: list[Evaluated]) -> Evaluated:
@@ -223,7 +161,7 @@ class Trainer:
                 obs, info["final_obs"], reward, done)
             buf.done[t] = self.first
             self.state, self.fp = out.state, out.probs
-            host = _host_arrays(info, done)
+            host = host_arrays(info, done)
             if host["done"].any():
                 self.fp = torch.where(self.first[:, None, None], self._uniform_fp, out.probs)
             ended += self._account(host)
@@ -248,8 +186,8 @@ class Trainer:
             return [x if isinstance(x, torch.Tensor) else torch.from_numpy(np.asarray(x))
                     for x in arrays]
         host = [np.ascontiguousarray(x) for x in arrays if not isinstance(x, torch.Tensor)]
-        packed = iter(_unpack(torch.from_numpy(np.concatenate(
-            [_padded_bytes(a) for a in host])).to(self.device, non_blocking=True),
+        packed = iter(unpack(torch.from_numpy(np.concatenate(
+            [padded_bytes(a) for a in host])).to(self.device, non_blocking=True),
             host) if host else [])
         return [x.to(self.device) if isinstance(x, torch.Tensor) else next(packed)
                 for x in arrays]
@@ -369,8 +307,8 @@ class Trainer:
         device resumes on another)."""
         h, c = (x.detach().cpu() for x in self.state)
         state = {
-            "policy": _on_cpu(self.policy.state_dict()),
-            "optimizer": _on_cpu(self.learner.optimizer.state_dict()),
+            "policy": on_cpu(self.policy.state_dict()),
+            "optimizer": on_cpu(self.learner.optimizer.state_dict()),
             "counters": {"env_steps": self.env_steps, "updates": self.updates,
                          "episodes": self.episodes, "wall_s": self.wall_s,
                          "env_restarts": self.env_restarts},
@@ -384,7 +322,7 @@ class Trainer:
             "run": run_identity(self.config),  # checked when evaluated under a run
         }
         if hasattr(self.env, "state_dict"):
-            state["env"] = _to_tensors(self.env.state_dict())
+            state["env"] = to_tensors(self.env.state_dict())
         return state
 
     def _train_start_dict(self) -> dict[str, torch.Tensor]:
@@ -411,7 +349,7 @@ class Trainer:
         self.ep_len = r["ep_len"].numpy().copy()
         self.generator.set_state(state["generator"])
         if "env" in state and hasattr(self.env, "load_state_dict"):
-            self.env.load_state_dict(_to_numpy(state["env"]))
+            self.env.load_state_dict(to_numpy(state["env"]))
         else:  # all copies were at an episode start: replay those resets exactly
             (self.obs,) = self._upload(self.env.reset(seed=state["episode_seeds"].tolist()))
 
@@ -447,64 +385,6 @@ def _is_simulator_failure(err: BaseException) -> bool:
     return isinstance(err, SimulatorError)
 
 
-class TrainingInterrupted(Exception):
-    """Training stopped on SIGINT or SIGTERM after its checkpoint was written (or could not be).
-
-    Attributes:
-        signum: the signal; the command exits with ``128 + signum`` (130, 143).
-    """
-
-    def __init__(self, signum: int, message: str):
-        super().__init__(message)
-        self.signum = signum
-
-
-class _StopOnSignal:
-    """Turn SIGINT and SIGTERM into a stop request that the training loop honours between
-    updates.
-
-    Installed only in the main thread, and not for a signal the process ignores (a sweep's
-    workers ignore SIGINT: their parent passes every stop on as SIGTERM). A second signal
-    exits at once with ``128 + signum``, without a checkpoint, except a SIGTERM within
-    ``DUPLICATE_S`` of the first: a SIGTERM sent to a whole process group (``kill -- -PGID``,
-    a batch scheduler, ``docker stop``) reaches a sweep's trainings both directly and passed
-    on by the sweep, and that is one stop, which must still checkpoint.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-    DUPLICATE_S = 2.0
-
-    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
-        self.signum: int | None = None
-        self._previous: dict[int, Any] = {}
-        self._clock = clock
-        self._first_at = 0.0
-
-    def __enter__(self) -> _StopOnSignal:
-        if threading.current_thread() is threading.main_thread():
-            for sig in self.SIGNALS:
-                if signal.getsignal(sig) is not signal.SIG_IGN:
-                    self._previous[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.signum is not None:
-            if (signum == self.signum == signal.SIGTERM
-                    and self._clock() - self._first_at < self.DUPLICATE_S):
-                return  # the same group-wide stop, delivered twice
-            print(f"netmarl train: second {signal.Signals(signum).name}: stopping now, "
-                  "without a checkpoint", file=sys.stderr)
-            raise SystemExit(128 + signum)
-        self.signum, self._first_at = signum, self._clock()
-        print(f"netmarl train: {signal.Signals(signum).name} received: finishing the current "
-              "update, then writing a checkpoint (send it again to stop at once)",
-              file=sys.stderr)
-
-
 def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = False,
           progress: bool = True, stop_after_updates: int | None = None) -> Path:
     """Train (or resume) the run of ``config`` in ``run_dir``; returns the run folder.
@@ -519,7 +399,7 @@ def train(config: TrainConfig, run_dir: str | Path | None = None, fresh: bool = 
     """
     run = RunDir(run_dir if run_dir is not None else default_run_dir(config)).create()
     data = config.model_dump(mode="json")
-    with run.lock(), _StopOnSignal() as stop:  # a stop during set-up is honoured too
+    with run.lock(), StopOnSignal() as stop:  # a stop during set-up is honoured too
         if fresh:
             run.clear()
         else:
@@ -603,7 +483,7 @@ def _resume(run: Any, trainer: Trainer, data: dict[str, Any]) -> bool:
 
 
 def _loop(trainer: Trainer, run: Any, csv: Any, tb: Any, stop_after: int | None,
-          stop: _StopOnSignal) -> None:
+          stop: StopOnSignal) -> None:
     from tqdm import tqdm
 
     cfg = trainer.config
@@ -652,5 +532,4 @@ def _checkpoint_and_stop(trainer: Trainer, run: Any, signum: int) -> None:
     """Write the checkpoint of a stop request and raise :class:`TrainingInterrupted`."""
     path = run.save_checkpoint(trainer.state_dict(), trainer.env_steps,
                                keep=trainer.config.keep_checkpoints)
-    raise TrainingInterrupted(signum, f"stopped by {signal.Signals(signum).name} at step "
-                              f"{trainer.env_steps:,}; wrote {path}; the same command resumes")
+    raise TrainingInterrupted(signum, stop_message(signum, trainer.env_steps, path))

@@ -37,7 +37,7 @@ from netmarl.experiments.sweep import (
     skipped_result,
 )
 from netmarl.runs import FileLock, RunLockedError
-from netmarl.train import TrainingInterrupted
+from netmarl.stopping import TrainingInterrupted
 
 __all__ = ["run_sweep", "SweepProgress", "RunFn"]
 
