@@ -218,7 +218,7 @@ def test_cli_tune_then_evaluate_then_report(tmp_path, capsys):
             (["evaluate", "--controller", "linear", "--scenario", "cacc_slowdown",
               "--root", root], "no gains file"),
             (["evaluate", "--controller", "ovm_3", "--scenario", "cacc_catchup",
-              "--gains", "x.json"], "--gains is for --controller linear"),
+              "--gains", "x.json"], "gains are for the linear controller"),
             (["evaluate", "--controller", "linear", "--scenario", "cacc_slowdown", "--gains",
               str(tmp_path / "cacc_catchup" / "linear_free" / "gains.json")],
              "tuned on cacc_catchup")):
