@@ -360,14 +360,7 @@ def _run_condition(run_path: Path, cfg: Any, env_overrides: Mapping[str, Any],
     if name is None:
         parts = [condition_name(overrides)] if overrides else []
         name = "__".join(parts + ([f"read_out={read_out}"] if changed_read_out else []))
-    folder = condition_dir(run_path, name, overrides)
-    try:
-        held = json.loads((folder / "summary.json").read_text(encoding="utf-8")).get("read_out")
-    except (OSError, ValueError, AttributeError):
-        held = None
-    if held is not None and held != read_out:
-        raise ValueError(f"{folder} holds an evaluation with the {held} read-out; give another "
-                         "--name")
+    folder = condition_dir(run_path, name, overrides, read_out)
     return settings, folder, {"condition": name, "env_overrides": overrides}
 
 
@@ -413,9 +406,11 @@ def condition_name(env_overrides: Mapping[str, Any]) -> str:
     return text
 
 
-def condition_dir(parent: str | Path, name: str, env_overrides: Mapping[str, Any]) -> Path:
+def condition_dir(parent: str | Path, name: str, env_overrides: Mapping[str, Any],
+                  read_out: str | None = None) -> Path:
     """``<parent>/conditions/<name>/``, checked: a plain name, and a folder that holds nothing
-    or an evaluation under the same overrides (which is then replaced).
+    or an evaluation under the same overrides (and, given one, the same ``read_out``), which is
+    then replaced.
 
     Raises:
         ValueError: a name with other characters, or a folder of other overrides (one line).
@@ -431,6 +426,9 @@ def condition_dir(parent: str | Path, name: str, env_overrides: Mapping[str, Any
     if held.get("env_overrides") != wanted:
         raise ValueError(f"{folder} holds an evaluation under other overrides "
                          f"({held.get('env_overrides')}); give another --name")
+    if read_out is not None and held.get("read_out", read_out) != read_out:
+        raise ValueError(f"{folder} holds an evaluation with the {held['read_out']} read-out; "
+                         "give another --name")
     return folder
 
 
